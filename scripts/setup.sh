@@ -17,9 +17,14 @@ stamp=.venv/.asoc_ugv_installed
 want=$(cat requirements.txt setup.py | sha256sum | cut -d' ' -f1)
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   echo "setup: installing requirements into .venv (a few minutes on a fresh machine)"
-  .venv/bin/python -m pip install --quiet --upgrade pip
-  .venv/bin/python -m pip install --quiet -r requirements.txt
-  .venv/bin/python -m pip install --quiet --no-deps --no-build-isolation -e .
+  log=.venv/pip-install.log
+  if ! { .venv/bin/python -m pip install --upgrade pip \
+         && .venv/bin/python -m pip install -r requirements.txt \
+         && .venv/bin/python -m pip install --no-deps --no-build-isolation -e . ; } >"$log" 2>&1; then
+    tail -n 40 "$log" >&2
+    echo "setup: pip install failed (full log: $log)" >&2
+    exit 3
+  fi
   echo "$want" > "$stamp"
 fi
 # Import check: fails loudly if the ROS wheels or a dependency are broken.
