@@ -10,7 +10,6 @@ rclpy, and are inherited by every process a test starts.
 from __future__ import annotations
 
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -18,6 +17,8 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
+
+from asoc_ugv_control.process_group import ProcessGroup
 
 DOMAIN_ID = int(os.environ.get("ASOC_UGV_TEST_DOMAIN_ID", str(1 + os.getpid() % 100)))
 os.environ["ROS_DOMAIN_ID"] = str(DOMAIN_ID)
@@ -38,71 +39,14 @@ def executable(name: str) -> str:
     return str(path)
 
 
-class Processes:
-    """Start processes with logs in a folder; stop every one of them at the end, whatever happens."""
+class Processes(ProcessGroup):
+    """The package's ProcessGroup, with the calls the tests use: ``start`` returns the Popen."""
 
-    def __init__(self, log_dir: Path, env: dict[str, str]) -> None:
-        self.log_dir = log_dir
-        self.env = env
-        self.procs: list[tuple[str, subprocess.Popen[bytes], Path]] = []
-
-    def start(self, name: str, argv: list[str], env: dict[str, str] | None = None) -> subprocess.Popen[bytes]:
-        log = self.log_dir / f"{name}.log"
-        handle = log.open("wb")
-        proc = subprocess.Popen(  # noqa: S603
-            argv,
-            stdout=handle,
-            stderr=subprocess.STDOUT,
-            stdin=subprocess.DEVNULL,
-            env={**self.env, **(env or {})},
-            start_new_session=True,
-        )
-        handle.close()
-        self.procs.append((name, proc, log))
-        return proc
+    def start(self, name: str, argv: list[str], env: dict[str, str] | None = None) -> subprocess.Popen[bytes]:  # type: ignore[override]
+        return super().start(name, argv, env).proc
 
     def log(self, name: str) -> str:
-        for n, _, log in self.procs:
-            if n == name:
-                return log.read_text(errors="replace")
-        raise KeyError(name)
-
-    def wait_for_log(self, name: str, text: str, timeout: float) -> bool:
-        """Wait up to ``timeout`` [s] for ``text`` to appear in the log of ``name``."""
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if text in self.log(name):
-                return True
-            time.sleep(0.05)
-        return False
-
-    def stop(self, name: str, sig: int = signal.SIGINT, timeout: float = 10.0) -> int | None:
-        for n, proc, _ in self.procs:
-            if n == name:
-                return _stop(proc, sig, timeout)
-        raise KeyError(name)
-
-    def stop_all(self) -> None:
-        for _, proc, _ in reversed(self.procs):
-            _stop(proc, signal.SIGINT, 10.0)
-
-    def dump_logs(self) -> str:
-        return "\n".join(f"----- {n} -----\n{log.read_text(errors='replace')[-4000:]}" for n, _, log in self.procs)
-
-
-def _stop(proc: subprocess.Popen[bytes], sig: int, timeout: float) -> int | None:
-    if proc.poll() is not None:
-        return proc.returncode
-    for s, t in ((sig, timeout), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
-        try:
-            os.killpg(proc.pid, s)
-        except ProcessLookupError:
-            break
-        try:
-            return proc.wait(timeout=t)
-        except subprocess.TimeoutExpired:
-            continue
-    return proc.poll()
+        return self.get(name).log()
 
 
 @pytest.fixture
