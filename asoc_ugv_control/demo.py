@@ -1,0 +1,220 @@
+"""``run_demo``: the main job in one command.
+
+Starts the simulator, the controller and the recorder as separate processes on
+an isolated DDS domain (random ``ROS_DOMAIN_ID``, localhost discovery), sends
+the path (default: the paper's step trajectory at 3 m/s, heading 0), waits for
+the controller to report completion while printing progress, stops every
+process cleanly, analyses the bag and prints the metrics table with the paths
+of the bag and the plots. With ``--controller both`` it runs the
+inverse-dynamics and the kinematic controller one after the other and prints
+them side by side.
+
+Exit codes: 0 success; 1 a process died or the run timed out; 2 bad options.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import sys
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+
+from .process_group import ProcessGroup, isolated_ros_env
+
+__all__ = ["main"]
+
+CONTROLLERS = ("inverse_dynamics", "kinematic")
+
+
+def _default_config() -> Path:
+    """config/asoc_ugv.yaml from the source tree, else from the installed share/ directory."""
+    here = Path(__file__).resolve().parents[1] / "config" / "asoc_ugv.yaml"
+    if here.exists():
+        return here
+    try:
+        from ament_index_python.packages import get_package_share_directory  # noqa: PLC0415
+
+        return Path(get_package_share_directory("asoc_ugv")) / "config" / "asoc_ugv.yaml"
+    except (ImportError, LookupError):
+        return here
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="run_demo", description=__doc__.split("\n\n")[1].replace("\n", " "))
+    p.add_argument("--controller", choices=(*CONTROLLERS, "both"), default="inverse_dynamics")
+    p.add_argument("--shape", default="step", help="path shape for send_path (step, square, circle, figure_eight, ...)")
+    p.add_argument("--speed", type=float, default=3.0, help="path speed [m/s]")
+    p.add_argument("--size", type=float, default=None, help="path size [m] (shape-specific default if omitted)")
+    p.add_argument("--heading", type=float, default=0.0, help="vehicle heading along the path [rad]")
+    p.add_argument("--model", choices=("exact", "paper"), default="exact", help="model of plant and controller")
+    p.add_argument("--time-mode", choices=("lockstep", "wall"), default="lockstep", help="simulator time mode")
+    p.add_argument("--params", type=Path, default=None, help="ROS 2 params YAML (default: config/asoc_ugv.yaml)")
+    p.add_argument("--out", type=Path, default=Path("out/demo"), help="output directory (a new run folder inside)")
+    p.add_argument("--timeout", type=float, default=300.0, help="wall-clock limit per run [s]")
+    p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: random in 1..100)")
+    return p
+
+
+def _bin(name: str) -> str:
+    """A console script of this package next to the running interpreter, else on PATH."""
+    local = Path(sys.executable).parent / name
+    if local.exists():
+        return str(local)
+    found = shutil.which(name)
+    if found is None:
+        raise SystemExit(f"run_demo: executable {name!r} not found; run scripts/setup.sh first")
+    return found
+
+
+class _StatusWatcher:
+    """Follows /controller/status and /odom from inside this process (rclpy)."""
+
+    def __init__(self) -> None:
+        import rclpy  # noqa: PLC0415
+        from nav_msgs.msg import Odometry  # noqa: PLC0415
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: PLC0415
+        from std_msgs.msg import String  # noqa: PLC0415
+
+        self._rclpy = rclpy
+        self.context = rclpy.context.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node("run_demo_watcher", context=self.context)
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.status = ""
+        self.sim_time = 0.0
+        self.position = (0.0, 0.0)
+        self.node.create_subscription(String, "/controller/status", self._on_status, latched)
+        self.node.create_subscription(Odometry, "/odom", self._on_odom, 10)
+        self.executor = rclpy.executors.SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def _on_status(self, msg: object) -> None:
+        self.status = msg.data  # type: ignore[attr-defined]
+
+    def _on_odom(self, msg: object) -> None:
+        stamp = msg.header.stamp  # type: ignore[attr-defined]
+        self.sim_time = stamp.sec + 1e-9 * stamp.nanosec
+        p = msg.pose.pose.position  # type: ignore[attr-defined]
+        self.position = (p.x, p.y)
+
+    def spin(self, seconds: float) -> None:
+        self.executor.spin_once(timeout_sec=seconds)
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self._rclpy.shutdown(context=self.context)
+
+
+def _run_one(args: argparse.Namespace, controller: str, run_dir: Path, params: Path) -> Path:
+    """One closed-loop run; returns the bag directory. Raises SystemExit(1) on failure."""
+    env = isolated_ros_env(args.domain_id)
+    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
+    os.environ.pop("ROS_LOCALHOST_ONLY", None)
+    bag = run_dir / f"bag_{controller}"
+    lockstep = args.time_mode == "lockstep"
+    ros = ["--ros-args", "--params-file", str(params)]
+    sim_argv = [_bin("simulator"), *ros, "-p", f"time_mode:={args.time_mode}", "-p", f"model:={args.model}"]
+    ctl_argv = [
+        _bin("controller"),
+        *ros,
+        "-p",
+        f"controller_type:={controller}",
+        "-p",
+        f"model:={args.model}",
+        "-p",
+        f"lockstep:={'true' if lockstep else 'false'}",
+        "-p",
+        f"use_sim_time:={'true' if lockstep else 'false'}",
+    ]
+    rec_argv = [_bin("recorder"), "--output", str(bag)]
+    path_argv = [_bin("send_path"), "--shape", args.shape, "--speed", str(args.speed), "--heading", str(args.heading)]
+    if args.size is not None:
+        path_argv += ["--size", str(args.size)]
+    print(f"[{controller}] ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, logs in {run_dir / controller}")
+    with ProcessGroup(run_dir / controller, env) as group:
+        group.start("recorder", rec_argv)
+        group.start("simulator", sim_argv)
+        group.start("controller", ctl_argv)
+        watcher = _StatusWatcher()
+        try:
+            time.sleep(1.0)  # let the recorder discover the topics before the path goes out
+            group.start("send_path", path_argv)
+            start = time.monotonic()
+            last_print = 0.0
+            while watcher.status != "complete":
+                watcher.spin(0.1)
+                dead = [m for m in group.dead() if m.name != "send_path" or (m.returncode or 0) != 0]
+                if dead:
+                    m = dead[0]
+                    raise _RunError(f"{m.name} exited with code {m.returncode}:\n{m.log(3000)}")
+                if watcher.status.startswith("rejected"):
+                    raise _RunError(f"controller rejected the path: {watcher.status}")
+                elapsed = time.monotonic() - start
+                if elapsed > args.timeout:
+                    raise _RunError(f"no completion after {args.timeout:.0f} s (status {watcher.status!r})")
+                if elapsed - last_print >= 2.0:
+                    last_print = elapsed
+                    x, y = watcher.position
+                    print(
+                        f"[{controller}] t_sim {watcher.sim_time:6.2f} s  wall {elapsed:5.1f} s  "
+                        f"x {x:+7.3f} m  y {y:+7.3f} m  status {watcher.status or '-'}",
+                        flush=True,
+                    )
+            print(f"[{controller}] path complete at t_sim {watcher.sim_time:.2f} s")
+        except _RunError as exc:
+            group.stop_all()
+            raise SystemExit(f"run_demo: [{controller}] {exc}\nlogs: {run_dir / controller}") from None
+        finally:
+            watcher.close()
+        # Stop in order: the controller first (zero torque on exit), the recorder last.
+        for name in ("controller", "simulator", "recorder"):
+            code = group.stop(name)
+            if code not in (0, None):
+                raise SystemExit(f"run_demo: {name} exited with code {code} on shutdown:\n{group.get(name).log(3000)}")
+    return bag
+
+
+class _RunError(RuntimeError):
+    pass
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    params = args.params or _default_config()
+    if not params.exists():
+        print(f"run_demo: params file {params} does not exist", file=sys.stderr)
+        return 2
+    if not args.speed > 0:
+        print("run_demo: --speed must be > 0 [m/s]", file=sys.stderr)
+        return 2
+    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+    run_dir = args.out / f"run_{stamp}"
+    run_dir.mkdir(parents=True, exist_ok=False)
+    controllers = CONTROLLERS if args.controller == "both" else (args.controller,)
+    try:
+        bags = [_run_one(args, c, run_dir, params) for c in controllers]
+    except SystemExit as exc:
+        print(exc, file=sys.stderr)
+        return 1
+    from .analyze import main as analyze_main  # noqa: PLC0415
+
+    plots = run_dir / "analysis"
+    code = analyze_main([*map(str, bags), "--labels", *controllers, "--out", str(plots), "--desired-speed", str(args.speed)])
+    if code != 0:
+        print(f"run_demo: analysis failed with code {code}", file=sys.stderr)
+        return 1
+    print("\nbags:")
+    for bag in bags:
+        print(f"  {bag}")
+    print(f"plots and metrics: {plots}")
+    for png in sorted(plots.glob("*.png")):
+        print(f"  {png}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
