@@ -1,0 +1,406 @@
+"""Vehicle parameters: every validation rule, the config file, and the YAML round trip.
+
+Each bad value must raise :class:`ParameterError` (a ``ValueError``) whose message
+names the parameter (``vehicle.<name>``) and the rule it breaks, so that a user who
+mistypes one line of ``config/asoc_ugv.yaml`` is told which line and why.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+
+from asoc_ugv_sim.params import ParameterError, VehicleParams, load_params_section, load_vehicle_params
+
+CONFIG = Path(__file__).resolve().parents[1] / "config" / "asoc_ugv.yaml"
+
+#: Scalars that must be strictly positive: masses, inertias of bodies, lengths that are
+#: denominators or define the geometry (L_S, L_O, r), and the gear ratio.
+STRICTLY_POSITIVE = (
+    "chassis_mass",
+    "chassis_inertia",
+    "caster_mass",
+    "caster_inertia",
+    "wheel_split",
+    "caster_offset",
+    "wheel_radius",
+    "gear_ratio",
+)
+#: Scalars that may be zero: b = 0 (c.o.m. on the axle) and j_W = 0 (massless wheels) are
+#: physical limits the model handles (no division by either).
+NON_NEGATIVE = ("caster_com_offset", "wheel_inertia")
+SCALARS = STRICTLY_POSITIVE + NON_NEGATIVE
+
+
+def table2_mapping(**changes: Any) -> dict[str, Any]:
+    """Table II as a ``vehicle`` mapping, with some entries replaced."""
+    values = VehicleParams.table2().to_mapping()
+    values.update(changes)
+    return values
+
+
+def make(**changes: Any) -> VehicleParams:
+    return VehicleParams(**table2_mapping(**changes))
+
+
+def write_params(path: Path, document: Any) -> Path:
+    path.write_text(yaml.safe_dump(document), encoding="utf-8")
+    return path
+
+
+def params_document(vehicle: Any, section: str = "/**") -> dict[str, Any]:
+    return {section: {"ros__parameters": {"vehicle": vehicle}}}
+
+
+# -- scalars -------------------------------------------------------------------------------
+
+
+def test_scalar_list_covers_every_field() -> None:
+    # If a scalar field is added to VehicleParams without a rule here, the grid below
+    # silently stops covering it; this makes the omission fail.
+    array_fields = {"caster_mount_radius", "caster_mount_angle"}
+    names = {f.name for f in dataclasses.fields(VehicleParams)} - array_fields
+    assert names == set(SCALARS)
+
+
+@pytest.mark.parametrize("name", STRICTLY_POSITIVE)
+@pytest.mark.parametrize("value", [0.0, 0, -1e-9, -2.5])
+def test_strictly_positive_scalars_reject_zero_and_negative(name: str, value: float) -> None:
+    with pytest.raises(ParameterError) as info:
+        make(**{name: value})
+    message = str(info.value)
+    assert f"vehicle.{name}" in message
+    assert "must be > 0" in message
+
+
+@pytest.mark.parametrize("name", NON_NEGATIVE)
+def test_non_negative_scalars_accept_zero_reject_negative(name: str) -> None:
+    assert getattr(make(**{name: 0.0}), name) == 0.0
+    with pytest.raises(ParameterError) as info:
+        make(**{name: -1e-6})
+    message = str(info.value)
+    assert f"vehicle.{name}" in message
+    assert "must be >= 0" in message
+
+
+@pytest.mark.parametrize("name", SCALARS)
+@pytest.mark.parametrize("value", [math.nan, math.inf, -math.inf])
+def test_scalars_reject_non_finite(name: str, value: float) -> None:
+    # NaN compares False with everything, so a rule written as ``value <= 0 -> error``
+    # would let it through; the finiteness check must come first.
+    with pytest.raises(ParameterError) as info:
+        make(**{name: value})
+    message = str(info.value)
+    assert f"vehicle.{name}" in message
+    assert "must be finite" in message
+
+
+@pytest.mark.parametrize("name", SCALARS)
+@pytest.mark.parametrize("value", [True, False, "1.0", None, [1.0], {"value": 1.0}])
+def test_scalars_reject_wrong_types(name: str, value: Any) -> None:
+    # bool is an int subclass in Python: True would pass as 1.0 without an explicit check.
+    # A quoted YAML number ("1.0") is a str and must not be coerced silently.
+    with pytest.raises(ParameterError) as info:
+        make(**{name: value})
+    message = str(info.value)
+    assert f"vehicle.{name}" in message
+    assert "must be a number" in message
+
+
+def test_integers_are_accepted_and_stored_as_float() -> None:
+    # ``gear_ratio: 1`` in YAML is an int; the model wants float64 everywhere.
+    params = make(gear_ratio=1, chassis_mass=2)
+    assert type(params.gear_ratio) is float
+    assert params.gear_ratio == 1.0
+    assert type(params.chassis_mass) is float
+
+
+def test_scalar_message_names_symbol_and_unit() -> None:
+    with pytest.raises(ParameterError, match=r"vehicle\.wheel_radius \(r \[m\]\): must be > 0, got -0\.08"):
+        make(wheel_radius=-0.08)
+    with pytest.raises(ParameterError, match=r"vehicle\.caster_inertia \(J_C \[kg m\^2\]\)"):
+        make(caster_inertia=0.0)
+
+
+# -- mounting arrays -----------------------------------------------------------------------
+
+
+def test_negative_mount_radius_is_rejected_with_its_index() -> None:
+    with pytest.raises(ParameterError) as info:
+        make(caster_mount_radius=[0.4, 0.4, -0.4, 0.4])
+    message = str(info.value)
+    assert "vehicle.caster_mount_radius[2]" in message
+    assert "must be >= 0" in message
+
+
+def test_zero_mount_radius_is_allowed_for_one_caster() -> None:
+    # A caster whose swivel axis passes through the body's c.o.m. is a valid design.
+    params = make(caster_mount_radius=[0.0, 0.4, 0.4, 0.4])
+    assert params.mount_points[0].tolist() == [0.0, 0.0]
+
+
+@pytest.mark.parametrize("field", ["caster_mount_radius", "caster_mount_angle"])
+@pytest.mark.parametrize("bad", [math.nan, math.inf, True, "0.4", None])
+def test_mount_array_items_must_be_finite_numbers(field: str, bad: Any) -> None:
+    values = [0.4, 0.5, 0.6, 0.7] if field == "caster_mount_radius" else [0.0, 1.0, 2.0, 3.0]
+    values[1] = bad
+    with pytest.raises(ParameterError) as info:
+        make(**{field: values})
+    message = str(info.value)
+    assert f"vehicle.{field}[1]" in message
+    assert "must be a finite number" in message
+
+
+@pytest.mark.parametrize("field", ["caster_mount_radius", "caster_mount_angle"])
+@pytest.mark.parametrize("bad", [0.4, "0.4, 0.4", None, {"a": 1.0}])
+def test_mount_arrays_must_be_lists(field: str, bad: Any) -> None:
+    # A string is a Sequence in Python; it must not be taken as a list of characters.
+    with pytest.raises(ParameterError) as info:
+        make(**{field: bad})
+    message = str(info.value)
+    assert f"vehicle.{field}" in message
+    assert "must be a list of numbers" in message
+
+
+@pytest.mark.parametrize("count", [0, 1])
+def test_fewer_than_two_casters_is_rejected(count: int) -> None:
+    # One ASOC cannot hold a heading (it is a unicycle about its swivel axis); the paper
+    # needs n >= 2 for omnidirectional motion.
+    with pytest.raises(ParameterError) as info:
+        make(caster_mount_radius=[0.4] * count, caster_mount_angle=[0.0] * count)
+    message = str(info.value)
+    assert "vehicle.caster_mount_radius" in message
+    assert "at least 2 casters" in message
+    assert f"got {count}" in message
+
+
+def test_two_casters_are_enough() -> None:
+    params = make(caster_mount_radius=[0.3, 0.5], caster_mount_angle=[0.2, 2.9])
+    assert params.n_casters == 2
+
+
+@pytest.mark.parametrize(("radius", "angle"), [([0.4] * 4, [0.0] * 3), ([0.4] * 3, [0.0, 1.0, 2.0, 3.0])])
+def test_mismatched_mount_arrays_are_rejected(radius: list[float], angle: list[float]) -> None:
+    with pytest.raises(ParameterError) as info:
+        make(caster_mount_radius=radius, caster_mount_angle=angle)
+    message = str(info.value)
+    assert "vehicle.caster_mount_angle" in message
+    assert "one entry per caster" in message
+    assert f"({len(radius)} in caster_mount_radius), got {len(angle)}" in message
+
+
+@pytest.mark.parametrize(
+    ("radius", "angle", "pair"),
+    [
+        # the same point written twice, once with the angle wrapped by 2 pi
+        ([0.4, 0.4, 0.4], [0.0, 2.0 * math.pi, 1.0], "casters 0 and 1"),
+        # two casters on the body's c.o.m.: the angle is irrelevant at radius 0
+        ([0.4, 0.0, 0.0], [0.0, 1.0, 2.0], "casters 1 and 2"),
+        # (0.4, pi) is the point (-0.4, 0); so is (0.4, -pi)
+        ([0.4, 0.4, 0.4], [math.pi, 0.5, -math.pi], "casters 0 and 2"),
+    ],
+)
+def test_coincident_casters_are_rejected(radius: list[float], angle: list[float], pair: str) -> None:
+    # Two swivel axes at one point would make the wheel constraints redundant (and G^T G
+    # singular when all coincide); they are a typo, never a design.
+    with pytest.raises(ParameterError) as info:
+        make(caster_mount_radius=radius, caster_mount_angle=angle)
+    message = str(info.value)
+    assert "caster_mount_radius/caster_mount_angle" in message
+    assert pair in message
+    assert "same point" in message
+
+
+def test_mount_points_and_derived_properties() -> None:
+    params = VehicleParams.table2()
+    # Table II: four casters at L = 0.415 m, at body angles 0, pi/2, pi, 3 pi/2.
+    expected = 0.415 * np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])
+    np.testing.assert_allclose(params.mount_points, expected, atol=1e-15)
+    assert params.n_casters == 4
+    # m_u + 4 m = 1.98 + 4 * 7.56 = 32.22 kg ("approximately 30 kg" in the paper)
+    assert params.total_mass == pytest.approx(32.22, abs=1e-12)
+
+
+def test_params_are_frozen() -> None:
+    params = VehicleParams.table2()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        params.chassis_mass = 3.0  # type: ignore[misc]
+
+
+# -- from_mapping / to_mapping -------------------------------------------------------------
+
+
+def test_unknown_key_is_rejected_and_named() -> None:
+    # A typo must not be ignored: it would leave the intended parameter at... nothing,
+    # or (for the mounting arrays) at the Table II default.
+    values = table2_mapping()
+    values["chasis_mass"] = values.pop("chassis_mass")
+    with pytest.raises(ParameterError) as info:
+        VehicleParams.from_mapping(values)
+    message = str(info.value)
+    assert "unknown parameter(s) chasis_mass" in message
+    assert "known:" in message
+
+
+@pytest.mark.parametrize("name", SCALARS)
+def test_missing_scalar_is_rejected_and_named(name: str) -> None:
+    values = table2_mapping()
+    del values[name]
+    with pytest.raises(ParameterError) as info:
+        VehicleParams.from_mapping(values)
+    message = str(info.value)
+    assert f"missing parameter(s) {name}" in message
+    assert "no default" in message
+
+
+@pytest.mark.parametrize("value", [None, [1.0, 2.0], "chassis_mass: 1.0", 3.0])
+def test_vehicle_block_must_be_a_mapping(value: Any) -> None:
+    with pytest.raises(ParameterError, match="vehicle: must be a mapping of parameters"):
+        VehicleParams.from_mapping(value)
+
+
+@pytest.mark.parametrize(
+    "params",
+    [
+        VehicleParams.table2(),
+        make(
+            caster_mount_radius=[0.31, 0.52, 0.47],
+            caster_mount_angle=[0.1, 2.2, -2.0],
+            wheel_split=0.2,
+            caster_com_offset=0.0,
+            gear_ratio=12.5,
+        ),
+    ],
+    ids=["table2", "three_casters"],
+)
+def test_mapping_round_trip(params: VehicleParams, tmp_path: Path) -> None:
+    mapping = params.to_mapping()
+    # plain YAML types only: lists, not tuples, so that yaml.safe_dump can write it
+    assert isinstance(mapping["caster_mount_radius"], list)
+    assert VehicleParams.from_mapping(mapping) == params
+    # and through a params file on disk (PyYAML writes floats with repr: exact round trip)
+    path = write_params(tmp_path / "round_trip.yaml", params_document(mapping))
+    assert load_vehicle_params(path) == params
+
+
+# -- the params file -----------------------------------------------------------------------
+
+
+def test_config_file_is_exactly_table2() -> None:
+    # Exact equality of every float: the config and VehicleParams.table2() are the same
+    # vehicle, to the last bit (pi/2 etc. are written with 17 significant digits).
+    assert load_vehicle_params(CONFIG) == VehicleParams.table2()
+    assert load_vehicle_params(CONFIG, node_name="simulator") == VehicleParams.table2()
+
+
+def test_missing_file(tmp_path: Path) -> None:
+    path = tmp_path / "nope.yaml"
+    with pytest.raises(ParameterError) as info:
+        load_vehicle_params(path)
+    assert str(path) in str(info.value)
+    assert "does not exist" in str(info.value)
+
+
+def test_directory_instead_of_file(tmp_path: Path) -> None:
+    with pytest.raises(ParameterError, match="cannot be read"):
+        load_params_section(tmp_path)
+
+
+def test_invalid_yaml(tmp_path: Path) -> None:
+    path = tmp_path / "broken.yaml"
+    path.write_text("/**:\n  ros__parameters:\n    vehicle: [unclosed\n", encoding="utf-8")
+    with pytest.raises(ParameterError) as info:
+        load_vehicle_params(path)
+    assert str(path) in str(info.value)
+    assert "not valid YAML" in str(info.value)
+
+
+def test_binary_file_is_a_parameter_error(tmp_path: Path) -> None:
+    # Passing a bag or an image by mistake (--params-file out/run.mcap) must give the
+    # same clear error as any other non-YAML file, not a UnicodeDecodeError traceback.
+    path = tmp_path / "image.png"
+    path.write_bytes(b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR\xff\xfe")
+    with pytest.raises(ParameterError) as info:
+        load_vehicle_params(path)
+    assert str(path) in str(info.value)
+
+
+@pytest.mark.parametrize("text", ["", "- 1\n- 2\n", "just a string\n", "42\n"])
+def test_yaml_that_is_not_a_mapping(tmp_path: Path, text: str) -> None:
+    path = tmp_path / "not_mapping.yaml"
+    path.write_text(text, encoding="utf-8")
+    with pytest.raises(ParameterError, match="expected a mapping of node names to ros__parameters"):
+        load_vehicle_params(path)
+
+
+def test_yaml_without_vehicle(tmp_path: Path) -> None:
+    path = write_params(tmp_path / "no_vehicle.yaml", {"/**": {"ros__parameters": {"physics_rate": 1000.0}}})
+    with pytest.raises(ParameterError, match="no 'vehicle' parameters found"):
+        load_vehicle_params(path)
+    # a node section that is not the one asked for does not count either
+    path = write_params(tmp_path / "other_node.yaml", params_document(table2_mapping(), section="controller"))
+    with pytest.raises(ParameterError, match="no 'vehicle' parameters found"):
+        load_vehicle_params(path, node_name="simulator")
+
+
+@pytest.mark.parametrize("section", [{"vehicle": {}}, {"ros__parameters": None}, "text", None])
+def test_section_without_ros_parameters(tmp_path: Path, section: Any) -> None:
+    # ``/**: {vehicle: ...}`` (ros__parameters forgotten) is the classic mistake; the
+    # file must be refused, not read as "no parameters". A null section is skipped.
+    path = write_params(tmp_path / "no_ros_parameters.yaml", {"/**": section})
+    if section is None:
+        with pytest.raises(ParameterError, match="no 'vehicle' parameters found"):
+            load_vehicle_params(path)
+        return
+    with pytest.raises(ParameterError, match=r"section '/\*\*' has no ros__parameters mapping"):
+        load_vehicle_params(path)
+
+
+def test_bad_value_in_file_names_the_parameter(tmp_path: Path) -> None:
+    path = write_params(tmp_path / "bad.yaml", params_document(table2_mapping(caster_offset=-0.1)))
+    with pytest.raises(ParameterError, match=r"vehicle\.caster_offset \(L_O \[m\]\): must be > 0"):
+        load_vehicle_params(path)
+    # YAML 1.1 (PyYAML) reads "1e-3" without a dot as a string: the error says so.
+    path = tmp_path / "exponent.yaml"
+    text = CONFIG.read_text(encoding="utf-8").replace("wheel_inertia: 0.0027", "wheel_inertia: 27e-4")
+    assert "27e-4" in text
+    path.write_text(text, encoding="utf-8")
+    with pytest.raises(ParameterError, match=r"vehicle\.wheel_inertia .*must be a number, got '27e-4'"):
+        load_vehicle_params(path)
+
+
+def test_node_section_overrides_wildcard(tmp_path: Path) -> None:
+    # ``/**`` applies to every node, the node's own section (with or without the leading
+    # slash) wins over it.
+    other = table2_mapping(chassis_mass=5.0)
+    for name in ("simulator", "/simulator"):
+        doc = {
+            "/**": {"ros__parameters": {"vehicle": table2_mapping(), "physics_rate": 500.0}},
+            name: {"ros__parameters": {"vehicle": other}},
+        }
+        path = write_params(tmp_path / "override.yaml", doc)
+        section = load_params_section(path, node_name="simulator")
+        assert section["physics_rate"] == 500.0
+        assert load_vehicle_params(path, node_name="simulator").chassis_mass == 5.0
+        assert load_vehicle_params(path, node_name="/simulator").chassis_mass == 5.0
+        assert load_vehicle_params(path).chassis_mass == 1.98  # no node: only /**
+
+
+def test_node_section_overrides_one_vehicle_parameter_as_ros_does(tmp_path: Path) -> None:
+    # ROS 2 flattens nested parameter mappings into dotted names (vehicle.chassis_mass)
+    # and merges the node's section over /** name by name. A node section that changes one
+    # vehicle parameter therefore keeps all the others in the running node; the offline
+    # loader must read the same file to the same vehicle, or the tools and the nodes
+    # simulate different vehicles from one params file.
+    doc = {
+        "/**": {"ros__parameters": {"vehicle": table2_mapping()}},
+        "simulator": {"ros__parameters": {"vehicle": {"chassis_mass": 5.0}}},
+    }
+    path = write_params(tmp_path / "partial_override.yaml", doc)
+    assert load_vehicle_params(path, node_name="simulator") == make(chassis_mass=5.0)
