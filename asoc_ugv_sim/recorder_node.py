@@ -1,0 +1,413 @@
+"""``recorder``: record ROS topics to a rosbag2 bag with MCAP storage, without decoding them.
+
+Usage::
+
+    recorder -o run1                       # every topic, now and appearing later
+    recorder -o run1 /odom /joint_states   # these topics only
+    recorder -o run1 --compression lz4 --meta controller=inverse_dynamics
+    recorder --recover run1                # after a crash: rewrite run1 as a complete bag
+
+Subscriptions are raw (the CDR bytes go to the bag as received); the ROS graph is polled
+every ``discovery_period`` [s] so that topics that appear later are recorded too. Each
+message is stored with its receive time (the middleware's reception timestamp) as log time
+and its source timestamp as publish time [ns]. The offered QoS of each topic's publishers
+is stored with the topic. The bag is written in chunks; the chunk in progress is written
+out every ``flush_period`` [s], which bounds what a SIGKILL loses (see docs/bags.md).
+SIGINT and SIGTERM close the bag cleanly. Options map to the node's ROS parameters of the
+same name (``--ros-args -p name:=value`` works too).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import re
+import socket
+import sys
+import time
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+
+from .bag import BagError, BagWriter, UnknownMessageTypeError, message_definition, recover_bag
+
+__all__ = ["RecorderConfig", "RecorderNode", "main", "to_bag_qos"]
+
+_COMPRESSIONS = ("none", "lz4", "zstd")
+
+
+@dataclass(frozen=True)
+class RecorderConfig:
+    """Validated parameters of the recorder (see the parameter descriptions for units)."""
+
+    output: str
+    topics: tuple[str, ...]
+    exclude: str
+    include_hidden: bool
+    compression: str
+    chunk_size: int  # [bytes]
+    flush_period: float  # [s]
+    discovery_period: float  # [s]
+    queue_depth: int
+    metadata: tuple[tuple[str, str], ...]
+    status_period: float  # [s], 0: never
+
+    def __post_init__(self) -> None:
+        def bad(name: str, why: str) -> None:
+            msg = f"parameter {name!r}: {why}"
+            raise ValueError(msg)
+
+        if self.compression not in _COMPRESSIONS:
+            bad("compression", f"must be one of {_COMPRESSIONS}, got {self.compression!r}")
+        if not 1024 <= self.chunk_size <= 64 * 2**20:  # noqa: PLR2004
+            bad("chunk_size", f"must be in [1024, 67108864] bytes, got {self.chunk_size}")
+        if not 0.01 <= self.flush_period <= 60.0:  # noqa: PLR2004
+            bad("flush_period", f"must be in [0.01, 60] s, got {self.flush_period}")
+        if not 0.05 <= self.discovery_period <= 60.0:  # noqa: PLR2004
+            bad("discovery_period", f"must be in [0.05, 60] s, got {self.discovery_period}")
+        if not 1 <= self.queue_depth <= 100_000:  # noqa: PLR2004
+            bad("queue_depth", f"must be in [1, 100000], got {self.queue_depth}")
+        if self.status_period < 0:
+            bad("status_period", f"must be >= 0 s, got {self.status_period}")
+        for t in self.topics:
+            if not t.startswith("/"):
+                bad("topics", f"topic names must be absolute (start with '/'), got {t!r}")
+        try:
+            re.compile(self.exclude)
+        except re.error as exc:
+            bad("exclude", f"not a regular expression: {exc}")
+
+
+def _parse_meta(items: list[str]) -> tuple[tuple[str, str], ...]:
+    out = []
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            msg = f"parameter 'metadata': entries are KEY=VALUE, got {item!r}"
+            raise ValueError(msg)
+        out.append((key, value))
+    return tuple(out)
+
+
+def _default_output() -> str:
+    return "asoc_ugv_" + datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+
+
+def _import_message_class(msgtype: str) -> Any:
+    pkg, kind, name = msgtype.split("/")
+    return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+
+
+def _hidden(topic: str) -> bool:
+    return any(part.startswith("_") for part in topic.split("/"))
+
+
+def to_bag_qos(q: QoSProfile) -> Qos:
+    """rclpy QoS profile (as the ROS graph reports it) -> rosbags ``Qos`` (as the bag stores it)."""
+
+    def t(d: Any) -> QosTime:
+        return QosTime(*divmod(int(d.nanoseconds), 1_000_000_000))
+
+    def enum(cls: Any, value: Any) -> Any:
+        try:
+            return cls(int(value))
+        except ValueError:
+            return cls.UNKNOWN
+
+    return Qos(
+        enum(QosHistory, q.history),
+        int(q.depth),
+        enum(QosReliability, q.reliability),
+        enum(QosDurability, q.durability),
+        t(q.deadline),
+        t(q.lifespan),
+        enum(QosLiveliness, q.liveliness),
+        t(q.liveliness_lease_duration),
+        bool(q.avoid_ros_namespace_conventions),
+    )
+
+
+class RecorderNode(Node):
+    """Records topics raw into a :class:`~asoc_ugv_sim.bag.BagWriter`."""
+
+    def __init__(self, overrides: list[Parameter] | None = None) -> None:
+        super().__init__("recorder", parameter_overrides=overrides or [])
+        self.config = self._read_parameters()
+        cfg = self.config
+        self.started_ns = time.time_ns()
+        custom = {
+            "asoc_ugv.recorder.started_ns": str(self.started_ns),
+            "asoc_ugv.recorder.topics": ",".join(cfg.topics) or "(all)",
+            "asoc_ugv.recorder.exclude": cfg.exclude,
+            "asoc_ugv.recorder.compression": cfg.compression,
+            "asoc_ugv.recorder.chunk_size": str(cfg.chunk_size),
+            "asoc_ugv.recorder.flush_period_s": repr(cfg.flush_period),
+            "asoc_ugv.recorder.discovery_period_s": repr(cfg.discovery_period),
+            "asoc_ugv.recorder.queue_depth": str(cfg.queue_depth),
+            "asoc_ugv.host": socket.gethostname(),
+            "asoc_ugv.ros_distro": os.environ.get("ROS_DISTRO", "jazzy"),
+            "asoc_ugv.rmw_implementation": os.environ.get("RMW_IMPLEMENTATION", ""),
+            "asoc_ugv.ros_domain_id": os.environ.get("ROS_DOMAIN_ID", "0"),
+            **dict(cfg.metadata),
+        }
+        self.writer = BagWriter(
+            cfg.output,
+            compression=cfg.compression,  # type: ignore[arg-type]
+            chunk_size=cfg.chunk_size,
+            custom_data=custom,
+        )
+        self.writer.open()  # raises BagExistsError: the bag is never overwritten
+        self._exclude = re.compile(cfg.exclude) if cfg.exclude else None
+        self._subs: dict[str, Any] = {}
+        self._skipped: set[str] = set()
+        self._received = 0
+        self._last_status = (time.monotonic(), 0)
+        self._discover()
+        self.create_timer(cfg.discovery_period, self._discover)
+        self.create_timer(cfg.flush_period, self._flush)
+        if cfg.status_period > 0:
+            self.create_timer(cfg.status_period, self._status)
+        self.get_logger().info(
+            f"recording to {self.writer.path} ({cfg.compression}, flush every {cfg.flush_period} s); "
+            f"topics: {', '.join(cfg.topics) or 'all'}",
+        )
+
+    def _read_parameters(self) -> RecorderConfig:
+        def desc(text: str, **kw: Any) -> ParameterDescriptor:
+            return ParameterDescriptor(description=text, read_only=True, **kw)
+
+        def frange(lo: float, hi: float) -> list[FloatingPointRange]:
+            return [FloatingPointRange(from_value=lo, to_value=hi)]
+
+        def irange(lo: int, hi: int) -> list[IntegerRange]:
+            return [IntegerRange(from_value=lo, to_value=hi)]
+
+        p = self.declare_parameter
+        string_array = Parameter.Type.STRING_ARRAY
+        values = {
+            "output": p("output", "", desc("bag directory to create (must not exist); '' = asoc_ugv_<UTC time>")).value,
+            "topics": p("topics", string_array, desc("topics to record (absolute names); empty = all")).value,
+            "exclude": p("exclude", "", desc("regular expression of topics not to record")).value,
+            "include_hidden": p("include_hidden", False, desc("also record hidden topics (a name part starting with _)")).value,
+            "compression": p("compression", "zstd", desc("MCAP chunk compression: none, lz4 or zstd")).value,
+            "chunk_size": p("chunk_size", 256 * 1024, desc("chunk size [bytes] (uncompressed)", integer_range=irange(1024, 64 * 2**20))).value,
+            "flush_period": p("flush_period", 0.5, desc("period [s] of writing out the chunk in progress (bounds SIGKILL loss)", floating_point_range=frange(0.01, 60.0))).value,
+            "discovery_period": p("discovery_period", 0.5, desc("period [s] of polling the ROS graph for new topics", floating_point_range=frange(0.05, 60.0))).value,
+            "queue_depth": p("queue_depth", 1000, desc("subscription queue depth [messages]", integer_range=irange(1, 100_000))).value,
+            "metadata": p("metadata", string_array, desc("KEY=VALUE pairs stored in the bag's custom_data")).value,
+            "status_period": p("status_period", 5.0, desc("period [s] of the progress log line; 0 = never", floating_point_range=frange(0.0, 3600.0))).value,
+        }
+        try:
+            return RecorderConfig(
+                output=values["output"] or _default_output(),
+                topics=tuple(values["topics"] or ()),
+                exclude=values["exclude"],
+                include_hidden=bool(values["include_hidden"]),
+                compression=values["compression"],
+                chunk_size=int(values["chunk_size"]),
+                flush_period=float(values["flush_period"]),
+                discovery_period=float(values["discovery_period"]),
+                queue_depth=int(values["queue_depth"]),
+                metadata=_parse_meta(list(values["metadata"] or ())),
+                status_period=float(values["status_period"]),
+            )
+        except ValueError as exc:
+            raise SystemExit(f"recorder: {exc}") from None
+
+    # -- discovery
+
+    def _wanted(self, topic: str) -> bool:
+        cfg = self.config
+        if cfg.topics:
+            return topic in cfg.topics
+        if not cfg.include_hidden and _hidden(topic):
+            return False
+        return not (self._exclude and self._exclude.search(topic))
+
+    def _discover(self) -> None:
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self._subs or topic in self._skipped or not self._wanted(topic):
+                continue
+            if len(types) != 1:
+                self.get_logger().warning(f"not recording {topic}: several types {types}")
+                self._skipped.add(topic)
+                continue
+            publishers = self.get_publishers_info_by_topic(topic)
+            if not publishers:
+                continue  # only subscribers so far: the offered QoS is not known yet
+            self._subscribe(topic, types[0], publishers)
+
+    def _subscribe(self, topic: str, msgtype: str, publishers: list[Any]) -> None:
+        try:
+            msg_class = _import_message_class(msgtype)
+            msgdef, store_hash = message_definition(msgtype)
+        except (ImportError, AttributeError, ValueError, UnknownMessageTypeError) as exc:
+            self.get_logger().warning(f"not recording {topic}: type {msgtype} unavailable ({exc})")
+            self._skipped.add(topic)
+            return
+        offered = [to_bag_qos(p.qos_profile) for p in publishers]
+        hashes = {str(p.topic_type_hash) for p in publishers}
+        type_hash = hashes.pop() if len(hashes) == 1 else store_hash
+        reliable = all(p.qos_profile.reliability == ReliabilityPolicy.RELIABLE for p in publishers)
+        latched = all(p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in publishers)
+        qos = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=self.config.queue_depth,
+            reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+        )
+        self.writer.add_topic(topic, msgtype, qos=offered, msgdef=msgdef, type_hash=type_hash)
+        write = self.writer.write
+
+        def on_message(data: bytes, info: dict[str, Any]) -> None:
+            received = int(info.get("received_timestamp") or 0) or time.time_ns()
+            sent = int(info.get("source_timestamp") or 0) or received
+            write(topic, received, data, sent, int(info.get("publication_sequence_number") or 0))
+            self._received += 1
+
+        self._subs[topic] = self.create_subscription(msg_class, topic, on_message, qos, raw=True)
+        self.get_logger().info(
+            f"recording {topic} [{msgtype}] ({'reliable' if reliable else 'best effort'}"
+            f"{', transient local' if latched else ''}; {len(publishers)} publisher(s))",
+        )
+
+    # -- timers
+
+    def _flush(self) -> None:
+        if self.writer.is_open:
+            self.writer.flush()
+
+    def _status(self) -> None:
+        now = time.monotonic()
+        t0, n0 = self._last_status
+        rate = (self._received - n0) / max(now - t0, 1e-9)
+        self._last_status = (now, self._received)
+        self.get_logger().info(
+            f"{self._received} messages on {len(self._subs)} topics ({rate:.0f} msg/s, "
+            f"{self.writer.bytes_written / 1e6:.1f} MB)",
+        )
+
+    def close(self) -> None:
+        """Close the bag (summary, footer, metadata.yaml); safe to call twice."""
+        if not self.writer.is_open:
+            return
+        for sub in list(self._subs.values()):
+            self.destroy_subscription(sub)
+        self._subs.clear()
+        self.writer.close()
+        missing = [t for t in self.config.topics if t not in self.writer.topics]
+        if missing:
+            self.get_logger().warning(f"topics never seen: {', '.join(missing)}")
+        counts = ", ".join(f"{t} {i.message_count}" for t, i in self.writer.topics.items())
+        self.get_logger().info(f"bag closed: {self.writer.path}, {self.writer.message_count} messages ({counts})")
+
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="recorder",
+        description="Record ROS topics to a rosbag2 bag (metadata.yaml v9 + MCAP), raw, with their QoS.",
+        epilog="ROS arguments (--ros-args ...) are passed to the node. See docs/bags.md.",
+    )
+    p.add_argument("topics", nargs="*", help="topics to record (default: all, including ones that appear later)")
+    p.add_argument("-o", "--output", help="bag directory to create; refused if it exists (default: asoc_ugv_<UTC time>)")
+    p.add_argument("--compression", choices=_COMPRESSIONS, help="MCAP chunk compression (default: zstd)")
+    p.add_argument("--chunk-size", type=int, help="chunk size [bytes] (default: 262144)")
+    p.add_argument("--flush-period", type=float, help="write out the chunk in progress every this many s (default: 0.5)")
+    p.add_argument("--discovery-period", type=float, help="poll the ROS graph for new topics every this many s (default: 0.5)")
+    p.add_argument("--exclude", help="regular expression of topics not to record")
+    p.add_argument("--include-hidden", action="store_true", default=None, help="also record hidden topics")
+    p.add_argument("--queue-depth", type=int, help="subscription queue depth (default: 1000)")
+    p.add_argument("--meta", action="append", metavar="KEY=VALUE", help="store KEY=VALUE in the bag's metadata (repeatable)")
+    p.add_argument("--status-period", type=float, help="progress log period [s], 0 = never (default: 5)")
+    p.add_argument("--recover", metavar="BAG", type=Path, help="do not record: rewrite a bag left by a killed recorder as a complete bag")
+    return p
+
+
+def _overrides(args: argparse.Namespace) -> list[Parameter]:
+    given = {
+        "output": args.output,
+        "topics": args.topics or None,
+        "compression": args.compression,
+        "chunk_size": args.chunk_size,
+        "flush_period": args.flush_period,
+        "discovery_period": args.discovery_period,
+        "exclude": args.exclude,
+        "include_hidden": args.include_hidden,
+        "queue_depth": args.queue_depth,
+        "metadata": args.meta,
+        "status_period": args.status_period,
+    }
+    out = []
+    for name, value in given.items():
+        if value is None:
+            continue
+        if name in ("topics", "metadata"):
+            out.append(Parameter(name, Parameter.Type.STRING_ARRAY, list(value)))
+        else:
+            out.append(Parameter(name, value=value))
+    return out
+
+
+def _recover(path: Path) -> int:
+    try:
+        report = recover_bag(path)
+    except BagError as exc:
+        print(f"recorder: cannot recover {path}: {exc}", file=sys.stderr)
+        return 1
+    if not report.recovered:
+        print(f"{path}: complete already ({report.message_count} messages), nothing to do")
+        return 0
+    print(f"{path}: recovered {report.message_count} messages ({report.reason})")
+    for topic, n in report.topics.items():
+        print(f"  {topic}: {n}")
+    print(f"  dropped {report.dropped_bytes} bytes of an incomplete last chunk; original kept as {report.backup}")
+    return 0
+
+
+def main(args: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if args is None else args)
+    ros_args: list[str] = []
+    if "--ros-args" in argv:
+        i = argv.index("--ros-args")
+        argv, ros_args = argv[:i], argv[i:]
+    opts = _parser().parse_args(argv)
+    if opts.recover is not None:
+        return _recover(opts.recover)
+
+    rclpy.init(args=["recorder", *ros_args])
+    node = None
+    try:
+        try:
+            node = RecorderNode(_overrides(opts))
+        except BagError as exc:
+            print(f"recorder: {exc}", file=sys.stderr)
+            return 1
+        except SystemExit as exc:
+            print(exc, file=sys.stderr)
+            return 2
+        # rclpy's handlers (SIGINT and SIGTERM) shut the context down: spin ends, the bag closes.
+        try:
+            rclpy.spin(node)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
