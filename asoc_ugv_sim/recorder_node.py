@@ -307,10 +307,14 @@ class RecorderNode(Node):
         self.writer.close()
         missing = [t for t in self.config.topics if t not in self.writer.topics]
         if missing:
-            self.get_logger().warning(f"topics never seen: {', '.join(missing)}")
+            _say(f"warning: topics never seen: {', '.join(missing)}")
         counts = ", ".join(f"{t} {i.message_count}" for t, i in self.writer.topics.items())
-        self.get_logger().info(f"bag closed: {self.writer.path}, {self.writer.message_count} messages ({counts})")
+        _say(f"bag closed: {self.writer.path}, {self.writer.message_count} messages ({counts})")
 
+
+def _say(text: str) -> None:
+    # Used after spin, when a signal may have shut the context down, and /rosout with it.
+    print(f"[recorder] {text}", file=sys.stderr, flush=True)
 
 
 def _parser() -> argparse.ArgumentParser:

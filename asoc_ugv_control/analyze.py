@@ -1,0 +1,515 @@
+"""``analyze``: tracking metrics, rates and plots from recorded bags, side by side.
+
+Usage::
+
+    analyze run_id run_kin --labels inverse_dynamics kinematic --out analysis/
+
+Reads only what is in each bag: ``/odom`` (ground truth), ``/controller/reference``
+(desired pose; twist = desired velocity in the desired body frame), and, where present,
+``/controller/tracking_error``, ``/joint_states``, ``/wheel_torque_controller/commands``,
+``/controller/status`` and the bag's metadata (``custom_data``). Prints a table with one
+column per bag, writes ``metrics.json`` and PNG plots into ``--out``.
+
+Time base: header stamps [s] (sim time in the ``sim`` and ``lockstep`` modes). The tracking
+window runs from the status ``tracking`` to ``complete`` (their receive times mapped to
+stamp time through ``/odom``), clipped to where the reference exists; without status
+messages it is the span of the reference. Metrics are sampled at the odometry stamps in
+the window, with the reference interpolated linearly to them.
+
+Rates: the control rate and its jitter come from the receive (log) times of the torque
+commands (the message has no header); the physics/publish rate from the ``/odom`` header
+stamps. Jitter is the standard deviation of the period [ms].
+
+Exit codes: 0 success, 1 a bag is missing, empty, truncated, not MCAP or lacks a needed
+topic (the message names the bag and what is missing), 2 bad arguments.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import re
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from asoc_ugv_sim.bag import (
+    BagEmptyError,
+    BagError,
+    BagReader,
+    BagTopicError,
+    read_float64_arrays,
+    read_joint_states,
+    read_odometry,
+    read_strings,
+    read_vector3_stamped,
+)
+
+from .metrics import MetricsError, tracking_metrics, wrap
+
+__all__ = [
+    "NEEDED_TOPICS",
+    "OPTIONAL_TOPICS",
+    "AnalysisError",
+    "BagAnalysis",
+    "analyze_bag",
+    "format_table",
+    "main",
+    "period_stats",
+    "write_plots",
+]
+
+ODOM = "/odom"
+REFERENCE = "/controller/reference"
+TRACKING_ERROR = "/controller/tracking_error"
+JOINT_STATES = "/joint_states"
+TORQUES = "/wheel_torque_controller/commands"
+STATUS = "/controller/status"
+NEEDED_TOPICS = (ODOM, REFERENCE)
+OPTIONAL_TOPICS = (TRACKING_ERROR, JOINT_STATES, TORQUES, STATUS)
+_SWIVEL = re.compile(r"^caster(\d+)_swivel_joint$")
+_NS = 1e-9
+
+
+class AnalysisError(BagError):
+    """A bag cannot be analysed (no messages, no overlap of odometry and reference, ...)."""
+
+
+@dataclass
+class BagAnalysis:
+    """Metrics and the series behind the plots of one bag (times [s] from the window start)."""
+
+    label: str
+    path: Path
+    metrics: dict[str, float]
+    notes: list[str] = field(default_factory=list)
+    series: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+def period_stats(times_s: np.ndarray) -> dict[str, float]:
+    """Rate [Hz] = 1 / mean period, jitter = std of the period [ms], max period [ms]."""
+    t = np.asarray(times_s, dtype=float)
+    if t.size < 3:  # noqa: PLR2004
+        return {"rate_hz": math.nan, "jitter_ms": math.nan, "max_period_ms": math.nan}
+    dt = np.diff(np.sort(t))
+    mean = float(np.mean(dt))
+    return {
+        "rate_hz": 1.0 / mean if mean > 0 else math.nan,
+        "jitter_ms": 1e3 * float(np.std(dt)),
+        "max_period_ms": 1e3 * float(np.max(dt)),
+    }
+
+
+def _float(custom: dict[str, str], *keys: str) -> float | None:
+    for key in keys:
+        if key in custom:
+            try:
+                return float(custom[key])
+            except ValueError:
+                continue
+    return None
+
+
+def _strictly_increasing(t: np.ndarray) -> np.ndarray:
+    """Indices of samples whose time is later than every earlier one (drops repeats)."""
+    keep = np.ones(t.size, bool)
+    if t.size:
+        keep[1:] = t[1:] > np.maximum.accumulate(t)[:-1]
+    return np.flatnonzero(keep)
+
+
+def _tracking_window(
+    reader: BagReader,
+    odom_log_s: np.ndarray,
+    odom_stamp_s: np.ndarray,
+    ref_stamp_s: np.ndarray,
+    base_log_ns: int,
+    notes: list[str],
+) -> tuple[float, float]:
+    """Window [stamp s] of the tracking run: status tracking..complete, clipped to the reference."""
+    lo, hi = float(ref_stamp_s[0]), float(ref_stamp_s[-1])
+    if STATUS not in reader.topics or reader.topics[STATUS].message_count == 0:
+        notes.append("no /controller/status: window = span of the reference")
+        return lo, hi
+    log_ns, texts = read_strings(reader, STATUS)
+    log_s = (log_ns - base_log_ns) * _NS
+
+    def to_stamp(t_log: float) -> float:
+        return float(np.interp(t_log, odom_log_s, odom_stamp_s))
+
+    starts = [to_stamp(t) for t, s in zip(log_s, texts, strict=True) if s == "tracking"]
+    if starts:
+        lo = max(lo, starts[0])
+        ends = [to_stamp(t) for t, s in zip(log_s, texts, strict=True) if s == "complete" and to_stamp(t) > lo]
+        if ends:
+            hi = min(hi, ends[0])
+        else:
+            notes.append("no 'complete' status after 'tracking': window ends with the reference")
+    else:
+        notes.append("no 'tracking' status: window = span of the reference")
+    return lo, hi
+
+
+def analyze_bag(  # noqa: PLR0915
+    path: Path,
+    label: str | None = None,
+    *,
+    desired_speed: float | None = None,
+    torque_limit: float | None = None,
+) -> BagAnalysis:
+    """Metrics of one bag (see the module docstring).
+
+    Args:
+        path: Bag directory or .mcap file.
+        label: Name in the table (default: the bag's ``label`` metadata or its directory name).
+        desired_speed: Nominal path speed [m/s] (default: metadata ``desired_speed``, else the
+            reference's peak speed).
+        torque_limit: Torque limit [N m] for the saturation count (default: metadata
+            ``torque_limit``; without one the count is not computed).
+
+    Raises:
+        BagError: Missing, empty, truncated or non-MCAP bag, or a needed topic is missing
+            (:class:`BagTopicError`, naming it), or no overlap of odometry and reference.
+    """
+    notes: list[str] = []
+    with BagReader(path) as reader:
+        if reader.message_count == 0:
+            msg = f"{path}: the bag holds no messages"
+            raise BagEmptyError(msg)
+        absent = [t for t in (*NEEDED_TOPICS, *OPTIONAL_TOPICS) if reader.topics.get(t) is None or reader.topics[t].message_count == 0]
+        missing = [t for t in NEEDED_TOPICS if t in absent]
+        if missing:
+            msg = (
+                f"{path}: needed topic(s) missing or without messages: {', '.join(missing)} "
+                f"(the bag has: {', '.join(f'{n} ({i.message_count})' for n, i in reader.topics.items()) or 'no topics'})"
+            )
+            raise BagTopicError(msg)
+        notes += [f"{t} not in the bag" for t in absent]
+        custom = reader.custom_data
+        label = label or custom.get("label") or custom.get("controller") or Path(path).name
+
+        odom = read_odometry(reader, ODOM)
+        ref = read_odometry(reader, REFERENCE)
+        o_idx = _strictly_increasing(odom.stamp_ns)
+        r_idx = _strictly_increasing(ref.stamp_ns)
+        # Times [s] relative to the first odometry message, from integer ns: float seconds
+        # since the epoch would round receive times to ~0.2 us.
+        base_stamp, base_log = int(odom.stamp_ns[0]), int(odom.log_time_ns[0])
+        o_stamp = (odom.stamp_ns[o_idx] - base_stamp) * _NS
+        o_log = (odom.log_time_ns[o_idx] - base_log) * _NS
+        r_stamp = (ref.stamp_ns[r_idx] - base_stamp) * _NS
+        if r_stamp.size < 2 or o_stamp.size < 2:  # noqa: PLR2004
+            msg = f"{path}: fewer than 2 distinct stamps on {ODOM if o_stamp.size < 2 else REFERENCE}"  # noqa: PLR2004
+            raise AnalysisError(msg)
+        lo, hi = _tracking_window(reader, o_log, o_stamp, r_stamp, base_log, notes)
+        in_win = (o_stamp >= lo) & (o_stamp <= hi)
+        if np.count_nonzero(in_win) < 2:  # noqa: PLR2004
+            msg = f"{path}: odometry and reference do not overlap in time (window {lo:.3f}..{hi:.3f} s of stamps)"
+            raise AnalysisError(msg)
+        sel = o_idx[in_win]
+        t = o_stamp[in_win]
+        pose = odom.pose[sel]
+        velocity = odom.velocity_inertial()[sel]
+        r_pose = ref.pose[r_idx]
+        r_vel = ref.velocity_inertial()[r_idx]
+        pose_d = np.column_stack([np.interp(t, r_stamp, r_pose[:, k]) for k in range(3)])
+        velocity_d = np.column_stack([np.interp(t, r_stamp, r_vel[:, k]) for k in range(3)])
+        # The controller may keep phi within (-pi, pi] and the odometry unwrapped: compare mod 2 pi.
+        pose_d[:, 2] = pose[:, 2] - wrap(pose[:, 2] - pose_d[:, 2])
+
+        if desired_speed is None:
+            desired_speed = _float(custom, "desired_speed", "asoc_ugv.desired_speed")
+            if desired_speed is None:
+                desired_speed = float(np.max(np.hypot(r_vel[:, 0], r_vel[:, 1])))
+                notes.append(f"desired speed = peak reference speed {desired_speed:.3f} m/s")
+        if torque_limit is None:
+            torque_limit = _float(custom, "torque_limit", "asoc_ugv.torque_limit")
+
+        alpha = None
+        series: dict[str, np.ndarray] = {}
+        if JOINT_STATES not in absent:
+            js = read_joint_states(reader, JOINT_STATES)
+            swivels = sorted((int(m.group(1)), j) for j, nm in enumerate(js.names) if (m := _SWIVEL.match(nm)))
+            if swivels:
+                j_idx = _strictly_increasing(js.stamp_ns)
+                js_t = (js.stamp_ns[j_idx] - base_stamp) * _NS
+                phi_js = np.interp(js_t, o_stamp, odom.pose[o_idx, 2])
+                cols = [j for _, j in swivels]
+                abs_heading = js.position[np.ix_(j_idx, cols)] + phi_js[:, None]  # alpha_i = swivel_i + phi
+                ok = np.all(np.isfinite(abs_heading), axis=1)
+                if np.count_nonzero(ok) >= 2:  # noqa: PLR2004
+                    unwrapped = np.unwrap(abs_heading[ok], axis=0)
+                    alpha = np.column_stack([np.interp(t, js_t[ok], unwrapped[:, k]) for k in range(len(cols))])
+                    series["alpha"] = alpha
+            else:
+                notes.append(f"{JOINT_STATES} has no caster*_swivel_joint")
+
+        try:
+            m = tracking_metrics(t, pose, pose_d, velocity, desired_speed=desired_speed, alpha=alpha, velocity_d=velocity_d)
+            if alpha is not None:
+                swings = [
+                    tracking_metrics(t, pose, pose_d, velocity, alpha=alpha, velocity_d=velocity_d, caster_index=k)["caster_quarter_turn_time_s"]
+                    for k in range(alpha.shape[1])
+                ]
+                for k, s in enumerate(swings):
+                    m[f"caster{k}_swing_time_s"] = s
+                finite = [s for s in swings if math.isfinite(s)]
+                m["max_caster_swing_time_s"] = max(finite) if finite else math.nan
+        except MetricsError as exc:
+            msg = f"{path}: {exc}"
+            raise AnalysisError(msg) from exc
+        m["desired_speed_mps"] = float(desired_speed)
+
+        # The controller's own error topic, as a cross-check of the recomputed error.
+        if TRACKING_ERROR not in absent:
+            te = read_vector3_stamped(reader, TRACKING_ERROR)
+            te_t = (te.stamp_ns - base_stamp) * _NS
+            w = (te_t >= lo) & (te_t <= hi)
+            if np.any(w):
+                m["controller_rms_position_error_m"] = float(np.sqrt(np.mean(te.vector[w, 0] ** 2 + te.vector[w, 1] ** 2)))
+                m["controller_rms_heading_error_rad"] = float(np.sqrt(np.mean(wrap(te.vector[w, 2]) ** 2)))
+
+        # Torques and the control rate, on the window mapped to receive time.
+        log_lo, log_hi = float(np.interp(lo, o_stamp, o_log)), float(np.interp(hi, o_stamp, o_log))
+        if TORQUES not in absent:
+            tau_log_ns, tau = read_float64_arrays(reader, TORQUES)
+            tau_t = (tau_log_ns - base_log) * _NS
+            w = (tau_t >= log_lo) & (tau_t <= log_hi)
+            tau_w = tau[w]
+            if tau_w.size:
+                mag = np.abs(tau_w)
+                m["max_abs_torque_nm"] = float(np.max(mag))
+                for k in range(tau_w.shape[1]):
+                    m[f"wheel{k}_max_abs_torque_nm"] = float(np.max(mag[:, k]))
+                m["rms_torque_nm"] = float(np.sqrt(np.mean(tau_w**2)))
+                if torque_limit is not None:
+                    # Saturated commands sit at the limit (clipped); allow rounding of the stored double.
+                    m["torque_limit_nm"] = float(torque_limit)
+                    m["saturation_count"] = float(np.count_nonzero(mag >= torque_limit * (1.0 - 1e-9)))
+                else:
+                    notes.append("no torque limit (metadata torque_limit or --torque-limit): saturation not counted")
+                for key, value in period_stats(tau_t[w]).items():
+                    m[f"control_{key}"] = value
+                # Receive times of the window, mapped back to stamp time for the plots.
+                series["tau_t"] = np.interp(tau_t[w], o_log, o_stamp) - lo
+                series["tau"] = tau_w
+        for key, value in period_stats(o_stamp[in_win]).items():
+            m[f"odom_{key}"] = value
+        m["odom_receive_jitter_ms"] = period_stats(o_log[in_win])["jitter_ms"]
+
+    err = np.hypot(pose[:, 0] - pose_d[:, 0], pose[:, 1] - pose_d[:, 1])
+    series.update(
+        t=t - lo,
+        pose=pose,
+        pose_d=pose_d,
+        speed=np.hypot(velocity[:, 0], velocity[:, 1]),
+        speed_d=np.hypot(velocity_d[:, 0], velocity_d[:, 1]),
+        error=err,
+    )
+    return BagAnalysis(label, Path(path), m, notes, series)
+
+
+# ---------------------------------------------------------------------------- output
+
+_ROWS: tuple[tuple[str, str, float], ...] = (
+    # (metric key, row title, scale for display)
+    ("duration_s", "tracking time [s]", 1.0),
+    ("rms_position_error_m", "RMS position error [mm]", 1e3),
+    ("max_position_error_m", "max position error [mm]", 1e3),
+    ("final_position_error_m", "final position error [mm]", 1e3),
+    ("rms_heading_error_rad", "RMS heading error [deg]", 180 / math.pi),
+    ("max_heading_error_rad", "max heading error [deg]", 180 / math.pi),
+    ("controller_rms_position_error_m", "RMS error, controller's topic [mm]", 1e3),
+    ("desired_speed_mps", "desired speed [m/s]", 1.0),
+    ("rms_speed_mps", "RMS absolute speed [m/s]", 1.0),
+    ("n_corners", "corners", 1.0),
+    ("min_corner_speed_pct", "min corner speed [% desired]", 1.0),
+    ("time_to_regain_speed_s", "time to regain speed [s]", 1.0),
+    ("caster_quarter_turn_time_s", "caster 0 swing time [s]", 1.0),
+    ("max_caster_swing_time_s", "slowest caster swing [s]", 1.0),
+    ("max_abs_torque_nm", "torque peak [N m]", 1.0),
+    ("rms_torque_nm", "RMS torque [N m]", 1.0),
+    ("saturation_count", "saturated torque values", 1.0),
+    ("control_rate_hz", "control rate [Hz]", 1.0),
+    ("control_jitter_ms", "control period jitter [ms]", 1.0),
+    ("control_max_period_ms", "control max period [ms]", 1.0),
+    ("odom_rate_hz", "odom (physics) rate [Hz]", 1.0),
+    ("odom_jitter_ms", "odom stamp jitter [ms]", 1.0),
+    ("odom_receive_jitter_ms", "odom receive jitter [ms]", 1.0),
+)
+
+
+def _fmt(value: float | None) -> str:
+    if value is None or not math.isfinite(value):
+        return "-"
+    if value != 0 and (abs(value) >= 1e5 or abs(value) < 1e-3):  # noqa: PLR2004
+        return f"{value:.3e}"
+    return f"{value:.4g}"
+
+
+def format_table(results: list[BagAnalysis]) -> str:
+    """Plain-text table: one row per metric, one column per bag."""
+    head = ["metric", *[r.label for r in results]]
+    rows = [head]
+    for key, title, scale in _ROWS:
+        if any(key in r.metrics for r in results):
+            rows.append([title, *[_fmt(r.metrics[key] * scale) if key in r.metrics else "-" for r in results]])
+    widths = [max(len(row[c]) for row in rows) for c in range(len(head))]
+    lines = ["  ".join(cell.ljust(widths[c]) if c == 0 else cell.rjust(widths[c]) for c, cell in enumerate(row)) for row in rows]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)
+
+
+def _json_value(v: float) -> float | None:
+    return float(v) if math.isfinite(v) else None
+
+
+def write_json(results: list[BagAnalysis], path: Path) -> None:
+    """Metrics as JSON (NaN as null), with each bag's label, path and notes."""
+    data = {
+        "bags": [
+            {"label": r.label, "path": str(r.path), "metrics": {k: _json_value(v) for k, v in r.metrics.items()}, "notes": r.notes}
+            for r in results
+        ],
+    }
+    path.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+
+
+def write_plots(results: list[BagAnalysis], out: Path) -> list[Path]:
+    """PNG plots (XY, error, speed, heading, casters, torques) with every bag; returns the paths."""
+    import matplotlib as mpl  # noqa: PLC0415
+
+    mpl.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    paths: list[Path] = []
+
+    def save(fig: Any, name: str) -> None:
+        fig.tight_layout()
+        p = out / name
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        paths.append(p)
+
+    fig, ax = plt.subplots(figsize=(6.5, 6))
+    for k, r in enumerate(results):
+        s = r.series
+        if k == 0:
+            ax.plot(s["pose_d"][:, 0], s["pose_d"][:, 1], "k--", lw=1.2, label="desired")
+        ax.plot(s["pose"][:, 0], s["pose"][:, 1], lw=1.2, label=r.label)
+    ax.set(xlabel="X [m]", ylabel="Y [m]", title="path: desired vs actual", aspect="equal")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    save(fig, "xy.png")
+
+    def over_time(name: str, title: str, ylabel: str, key: str, scale: float = 1.0, desired: str | None = None) -> None:
+        fig, ax = plt.subplots(figsize=(8, 4))
+        for r in results:
+            s = r.series
+            (line,) = ax.plot(s["t"], s[key] * scale, lw=1.1, label=r.label)
+            if desired is not None:
+                several = len(results) > 1
+                ax.plot(
+                    s["t"],
+                    s[desired] * scale,
+                    "--",
+                    lw=1.0,
+                    color=line.get_color() if several else "k",
+                    label=f"{r.label} desired" if several else "desired",
+                )
+        ax.set(xlabel="time in the tracking window [s]", ylabel=ylabel, title=title)
+        ax.grid(alpha=0.3)
+        ax.legend()
+        save(fig, name)
+
+    over_time("error.png", "position error |(X, Y) - (X_d, Y_d)|", "error [mm]", "error", 1e3)
+    over_time("speed.png", "absolute speed", "speed [m/s]", "speed", 1.0, desired="speed_d")
+    for r in results:
+        r.series["phi"] = r.series["pose"][:, 2]
+        r.series["phi_d"] = r.series["pose_d"][:, 2]
+    over_time("heading.png", "heading phi", "phi [deg]", "phi", 180 / math.pi, desired="phi_d")
+
+    def per_bag(name: str, title: str, ylabel: str, tkey: str, ykey: str, scale: float, legend: str) -> None:
+        have = [r for r in results if ykey in r.series]
+        if not have:
+            return
+        fig, axes = plt.subplots(len(have), 1, figsize=(8, 3 * len(have)), squeeze=False, sharex=True)
+        for ax, r in zip(axes[:, 0], have, strict=True):
+            y = r.series[ykey]
+            for c in range(y.shape[1]):
+                ax.plot(r.series[tkey], y[:, c] * scale, lw=1.0, label=f"{legend}{c}")
+            ax.set(ylabel=ylabel, title=f"{title}: {r.label}")
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize="small", ncol=4)
+        axes[-1, 0].set_xlabel("time in the tracking window [s]")
+        save(fig, name)
+
+    per_bag("casters.png", "absolute caster headings alpha", "alpha [deg]", "t", "alpha", 180 / math.pi, "caster ")
+    per_bag("torques.png", "wheel torque commands", "torque [N m]", "tau_t", "tau", 1.0, "wheel ")
+    return paths
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="analyze",
+        description="Tracking metrics, control/physics rates and plots from recorded bags, side by side.",
+        epilog="Needs /odom and /controller/reference in each bag; see docs/bags.md.",
+    )
+    p.add_argument("bags", nargs="+", type=Path, help="bag directories (or .mcap files)")
+    p.add_argument("--labels", nargs="+", help="column names, one per bag (default: metadata label or bag name)")
+    p.add_argument("--out", type=Path, help="directory for metrics.json and the PNG plots (created; default: none written)")
+    p.add_argument("--json", type=Path, help="write the metrics JSON here (default: OUT/metrics.json)")
+    p.add_argument("--desired-speed", type=float, help="nominal path speed [m/s] (default: bag metadata, else peak reference speed)")
+    p.add_argument("--torque-limit", type=float, help="torque limit [N m] for the saturation count (default: bag metadata)")
+    p.add_argument("--no-plots", action="store_true", help="do not write PNG plots")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    if args.labels is not None and len(args.labels) != len(args.bags):
+        print(f"analyze: {len(args.labels)} labels for {len(args.bags)} bags", file=sys.stderr)
+        return 2
+    if args.desired_speed is not None and not args.desired_speed > 0:
+        print("analyze: --desired-speed must be > 0 [m/s]", file=sys.stderr)
+        return 2
+    if args.torque_limit is not None and not args.torque_limit > 0:
+        print("analyze: --torque-limit must be > 0 [N m]", file=sys.stderr)
+        return 2
+    results = []
+    for k, bag in enumerate(args.bags):
+        try:
+            results.append(
+                analyze_bag(
+                    bag,
+                    args.labels[k] if args.labels else None,
+                    desired_speed=args.desired_speed,
+                    torque_limit=args.torque_limit,
+                ),
+            )
+        except BagError as exc:
+            print(f"analyze: {exc}", file=sys.stderr)
+            return 1
+    print(format_table(results))
+    for r in results:
+        for note in r.notes:
+            print(f"note [{r.label}]: {note}")
+    json_path = args.json or (args.out / "metrics.json" if args.out else None)
+    if args.out:
+        args.out.mkdir(parents=True, exist_ok=True)
+    if json_path is not None:
+        json_path.parent.mkdir(parents=True, exist_ok=True)
+        write_json(results, json_path)
+        print(f"metrics: {json_path}")
+    if args.out and not args.no_plots:
+        for p in write_plots(results, args.out):
+            print(f"plot: {p}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

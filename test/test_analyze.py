@@ -1,0 +1,258 @@
+"""The bag analysis on synthetic bags with known answers, and its errors on bad bags.
+
+The synthetic run (written with our BagWriter, no ROS) is the paper's step path at
+1 m/s: +X for 2 s, a 90 degree corner at t_c = 2 s, +Y for 2 s; odometry, reference,
+joint states and tracking error at 100 Hz, torque commands at ~200 Hz. What it is
+built with, and so what the analysis must find:
+
+* the vehicle is offset from the reference by a constant vector of length e = 50 mm
+  -> RMS and max position error = e;
+* its heading is 0.1 rad, the reference's 0 -> RMS heading error 0.1 rad;
+* its speed follows the path direction with a triangular dip at the corner,
+  s(t) = 1 - 0.6 max(0, 1 - |t - t_c| / 0.3) -> minimum 0.4 m/s = 40 % of 1 m/s;
+  below 95 % (0.95 m/s) while 0.6 (1 - |d|/0.3) > 0.05, i.e. |d| < 0.275 s -> the speed
+  is regained 0.55 s after it dropped;
+* caster k turns its absolute heading by pi/2 linearly over D_k = 0.3 + 0.1 k s around
+  the corner -> 5 %..95 % of the turn takes 0.9 D_k = 0.27, 0.36, 0.45, 0.54 s. The
+  joint states carry swivel = wrap(alpha - phi), so caster 2 (pi - 0.05 -> 3pi/2 - 0.05)
+  crosses the +-pi wrap: the analysis must unwrap and add phi back;
+* wheel j's torque is A_j sin(2 pi t + j), A_j = 0.5 + 0.1 j, clipped at the limit
+  0.9 N m given in the bag's metadata -> peak 0.9 N m, and the saturation count is the
+  number of samples with |A_j sin| >= 0.9, counted from the constructed arrays;
+* torque commands arrive (inside the window: from 3 ms, after the first odometry is
+  received at 2 ms) with periods alternating 4.5 ms and 5.5 ms -> control rate
+  1 / 5 ms = 200 Hz, jitter (std of the period) 0.5 ms, max period 5.5 ms;
+* odometry stamps are exactly 10 ms apart -> 100 Hz, jitter 0.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from asoc_ugv_control.analyze import analyze_bag, main
+from asoc_ugv_sim.bag import (
+    BagWriter,
+    float64_array_cdr,
+    joint_state_cdr,
+    make_qos,
+    odometry_cdr,
+    string_cdr,
+    vector3_stamped_cdr,
+)
+
+T_C = 2.0  # corner time [s]
+DT = 0.01  # odometry period [s]
+STAMP0_NS = 100_000_000_000  # first header stamp: 100 s (sim time)
+LOG0_NS = 1_800_000_000_000_000_000  # first receive time (wall clock)
+LATENCY_NS = 2_000_000  # receive time - stamp [ns]
+LIMIT = 0.9  # torque limit [N m]
+SWING_DURATIONS = (0.3, 0.4, 0.5, 0.6)  # D_k [s]
+
+
+def _wrap(a: np.ndarray) -> np.ndarray:
+    return np.pi - np.mod(np.pi - a, 2 * np.pi)
+
+
+def synthetic_run(e: float = 0.05, dip: float = 0.6, heading: float = 0.1) -> dict[str, np.ndarray]:
+    """The arrays of the run described in the module docstring."""
+    t = np.arange(401) * DT  # 0 .. 4 s
+    before = t < T_C
+    pos_d = np.where(before[:, None], np.column_stack([t, 0 * t]), np.column_stack([np.full_like(t, 2.0), t - T_C]))
+    direction = np.where(before[:, None], [1.0, 0.0], [0.0, 1.0])
+    vel_d = direction * 1.0
+    beta = 0.7
+    pos = pos_d + e * np.array([math.cos(beta), math.sin(beta)])
+    speed = 1.0 - dip * np.maximum(0.0, 1.0 - np.abs(t - T_C) / 0.3)
+    vel = direction * speed[:, None]
+    alpha = np.empty((t.size, 4))
+    for k, d in enumerate(SWING_DURATIONS):
+        ramp = np.clip((t - (T_C - d / 2)) / d, 0.0, 1.0)
+        alpha[:, k] = k * np.pi / 2 - 0.05 + (np.pi / 2) * ramp
+    periods = np.tile([0.0045, 0.0055], 399)
+    tau_t = 0.003 + np.concatenate([[0.0], np.cumsum(periods)])
+    amp = 0.5 + 0.1 * np.arange(8)
+    tau_raw = amp[None, :] * np.sin(2 * np.pi * tau_t[:, None] + np.arange(8)[None, :])
+    return {
+        "t": t,
+        "pos_d": pos_d,
+        "vel_d": vel_d,
+        "pos": pos,
+        "yaw": np.full_like(t, heading),
+        "vel": vel,
+        "speed": speed,
+        "alpha": alpha,
+        "tau_t": tau_t,
+        "tau_raw": tau_raw,
+        "tau": np.clip(tau_raw, -LIMIT, LIMIT),
+        "e": np.array(e),
+    }
+
+
+def write_synthetic_bag(path: Path, run: dict[str, np.ndarray], *, custom: dict[str, str] | None = None, skip: tuple[str, ...] = ()) -> None:
+    """Write the run as the system would have recorded it (topics, types, QoS of docs/DESIGN.md)."""
+    vol, latched = make_qos(), make_qos(durability="transient_local", depth=1)
+    topics = {
+        "/odom": ("nav_msgs/msg/Odometry", vol),
+        "/controller/reference": ("nav_msgs/msg/Odometry", vol),
+        "/controller/tracking_error": ("geometry_msgs/msg/Vector3Stamped", vol),
+        "/joint_states": ("sensor_msgs/msg/JointState", vol),
+        "/wheel_torque_controller/commands": ("std_msgs/msg/Float64MultiArray", vol),
+        "/controller/status": ("std_msgs/msg/String", latched),
+    }
+    names = [f"caster{k}_swivel_joint" for k in range(4)] + [f"caster{k}_{s}_wheel_joint" for k in range(4) for s in ("right", "left")]
+    with BagWriter(path, compression="zstd", custom_data={"torque_limit": str(LIMIT), **(custom or {})}) as bag:
+        for topic, (msgtype, qos) in topics.items():
+            if topic not in skip:
+                bag.add_topic(topic, msgtype, qos=[qos])
+
+        def put(topic: str, log_ns: int, data: bytes) -> None:
+            if topic not in skip:
+                bag.write(topic, log_ns, data)
+
+        put("/controller/status", LOG0_NS - 50_000_000, string_cdr("idle"))
+        put("/controller/status", LOG0_NS - 1_000_000, string_cdr("tracking"))
+        for k in range(run["t"].size):
+            stamp = STAMP0_NS + k * 10_000_000
+            log = LOG0_NS + k * 10_000_000 + LATENCY_NS + (300_000 if k % 2 else 0)
+            yaw = float(run["yaw"][k])
+            c, s = math.cos(yaw), math.sin(yaw)
+            vx, vy = run["vel"][k]
+            body = (c * vx + s * vy, -s * vx + c * vy, 0.0)  # inertial -> body: R(-yaw)
+            put("/odom", log, odometry_cdr(stamp, (*run["pos"][k], yaw), body))
+            put("/controller/reference", log + 1000, odometry_cdr(stamp, (*run["pos_d"][k], 0.0), (*run["vel_d"][k], 0.0), child_frame_id="base_link_desired"))
+            err = run["pos"][k] - run["pos_d"][k]
+            put("/controller/tracking_error", log + 2000, vector3_stamped_cdr(stamp, (err[0], err[1], yaw)))
+            swivel = _wrap(run["alpha"][k] - yaw)
+            put("/joint_states", log + 3000, joint_state_cdr(stamp, names, [*swivel, *np.zeros(8)]))
+        for tt, tau in zip(run["tau_t"], run["tau"], strict=True):
+            put("/wheel_torque_controller/commands", LOG0_NS + round(tt * 1e9), float64_array_cdr(tau))
+        put("/controller/status", LOG0_NS + 4_100_000_000, string_cdr("complete"))
+
+
+@pytest.fixture(scope="module")
+def synthetic(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, np.ndarray]]:
+    run = synthetic_run()
+    path = tmp_path_factory.mktemp("analyze") / "run_id"
+    write_synthetic_bag(path, run, custom={"label": "inverse_dynamics"})
+    return path, run
+
+
+def test_known_answers(synthetic: tuple[Path, dict[str, np.ndarray]]) -> None:
+    path, run = synthetic
+    m = analyze_bag(path, desired_speed=1.0).metrics
+    assert m["duration_s"] == pytest.approx(4.0, abs=1e-9)
+    assert m["rms_position_error_m"] == pytest.approx(0.05, abs=1e-9)
+    assert m["max_position_error_m"] == pytest.approx(0.05, abs=1e-9)
+    assert m["rms_heading_error_rad"] == pytest.approx(0.1, abs=1e-9)
+    assert m["controller_rms_position_error_m"] == pytest.approx(0.05, abs=1e-9)
+    # RMS absolute speed: sqrt(mean s_k^2) of the constructed samples (the body-frame twist
+    # in the bag must be rotated back by yaw to give these).
+    assert m["rms_speed_mps"] == pytest.approx(float(np.sqrt(np.mean(run["speed"] ** 2))), abs=1e-9)
+    assert m["n_corners"] == 1
+    assert m["min_corner_speed_pct"] == pytest.approx(40.0, abs=1e-6)
+    assert m["time_to_regain_speed_s"] == pytest.approx(0.55, abs=1e-6)
+    for k, d in enumerate(SWING_DURATIONS):
+        assert m[f"caster{k}_swing_time_s"] == pytest.approx(0.9 * d, abs=1e-6), k
+    assert m["max_caster_swing_time_s"] == pytest.approx(0.9 * 0.6, abs=1e-6)
+    assert m["max_abs_torque_nm"] == pytest.approx(LIMIT, abs=1e-12)
+    assert m["wheel0_max_abs_torque_nm"] == pytest.approx(float(np.max(np.abs(run["tau"][:, 0]))), abs=1e-12)
+    assert m["saturation_count"] == np.count_nonzero(np.abs(run["tau_raw"]) >= LIMIT)
+    assert m["saturation_count"] > 0
+    assert m["control_rate_hz"] == pytest.approx(200.0, rel=1e-6)
+    assert m["control_jitter_ms"] == pytest.approx(0.5, abs=1e-6)
+    assert m["control_max_period_ms"] == pytest.approx(5.5, abs=1e-6)
+    assert m["odom_rate_hz"] == pytest.approx(100.0, rel=1e-9)
+    assert m["odom_jitter_ms"] == pytest.approx(0.0, abs=1e-6)
+    # Receive times alternate +0 / +0.3 ms on top of the 10 ms stamps: periods 10.3 and 9.7 ms.
+    assert m["odom_receive_jitter_ms"] == pytest.approx(0.3, abs=1e-3)
+
+
+def test_desired_speed_defaults_to_reference_peak(synthetic: tuple[Path, dict[str, np.ndarray]]) -> None:
+    # Without --desired-speed and without metadata, the peak reference speed (1 m/s here) is used.
+    path, _ = synthetic
+    result = analyze_bag(path)
+    assert result.metrics["desired_speed_mps"] == pytest.approx(1.0)
+    assert result.metrics["min_corner_speed_pct"] == pytest.approx(40.0, abs=1e-6)
+    assert any("peak reference speed" in n for n in result.notes)
+    assert result.label == "inverse_dynamics"  # from the bag's metadata
+
+
+def test_cli_two_bags_table_json_plots(tmp_path: Path, synthetic: tuple[Path, dict[str, np.ndarray]], capsys: pytest.CaptureFixture[str]) -> None:
+    path_a, _ = synthetic
+    path_b = tmp_path / "run_kin"
+    write_synthetic_bag(path_b, synthetic_run(e=0.02, dip=0.3))  # 20 mm error, dip to 70 %
+    out = tmp_path / "analysis"
+    code = main([str(path_a), str(path_b), "--labels", "inverse_dynamics", "kinematic", "--out", str(out), "--desired-speed", "1.0"])
+    text = capsys.readouterr().out
+    assert code == 0
+    header = text.splitlines()[0]
+    assert "inverse_dynamics" in header and "kinematic" in header
+    row = next(line for line in text.splitlines() if line.startswith("RMS position error [mm]"))
+    assert row.split()[-2:] == ["50", "20"]
+    data = json.loads((out / "metrics.json").read_text())
+    by_label = {b["label"]: b["metrics"] for b in data["bags"]}
+    assert by_label["kinematic"]["rms_position_error_m"] == pytest.approx(0.02, abs=1e-9)
+    assert by_label["kinematic"]["min_corner_speed_pct"] == pytest.approx(70.0, abs=1e-6)
+    assert by_label["inverse_dynamics"]["min_corner_speed_pct"] == pytest.approx(40.0, abs=1e-6)
+    for name in ("xy", "error", "speed", "heading", "casters", "torques"):
+        png = out / f"{name}.png"
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
+        assert png.stat().st_size > 5000, name  # a drawn figure, not an empty canvas
+
+
+def test_help_exits_zero(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["--help"])
+    assert exc.value.code == 0
+    assert "usage: analyze" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("case", "expected"),
+    [
+        ("missing", "no such bag"),
+        ("empty_file", "empty (0 bytes)"),
+        ("no_messages", "holds no messages"),
+        ("truncated", "truncated MCAP file"),
+        ("not_mcap", "not an MCAP file"),
+        ("no_reference", "/controller/reference"),
+    ],
+)
+def test_bad_bags_exit_nonzero_naming_the_problem(
+    case: str,
+    expected: str,
+    tmp_path: Path,
+    synthetic: tuple[Path, dict[str, np.ndarray]],
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    good, run = synthetic
+    bag = tmp_path / case
+    if case == "empty_file":
+        shutil.copytree(good, bag)
+        (bag / "run_id_0.mcap").write_bytes(b"")
+    elif case == "no_messages":
+        with BagWriter(bag) as w:
+            w.add_topic("/odom", "nav_msgs/msg/Odometry")
+    elif case == "truncated":
+        shutil.copytree(good, bag)
+        f = bag / "run_id_0.mcap"
+        f.write_bytes(f.read_bytes()[: f.stat().st_size // 2])
+    elif case == "not_mcap":
+        bag.mkdir()
+        (bag / "x.mcap").write_text("this is not a bag\n")
+    elif case == "no_reference":
+        write_synthetic_bag(bag, run, skip=("/controller/reference",))
+    code = main([str(bag), "--no-plots"])
+    err = capsys.readouterr().err
+    assert code == 1
+    assert expected in err, err
+    if case == "no_reference":
+        assert "needed topic(s) missing" in err and "/odom" in err  # names what is missing and what is there
+    if case == "truncated":
+        assert "recorder --recover" in err  # says how to fix it
