@@ -184,7 +184,8 @@ def load_params_section(path: str | Path, node_name: str | None = None) -> dict[
     """Read a ROS 2 params YAML and return the merged ``ros__parameters`` for a node.
 
     The ``/**`` section applies to every node; a section named ``node_name``
-    (with or without a leading ``/``) overrides it key by key at the top level.
+    (with or without a leading ``/``) overrides it parameter by parameter (nested
+    mappings are merged, as ROS merges dotted names like ``vehicle.caster_mass``).
     """
     path = Path(path)
     try:
@@ -193,6 +194,8 @@ def load_params_section(path: str | Path, node_name: str | None = None) -> dict[
         raise ParameterError(f"params file {path}: does not exist") from None
     except OSError as exc:
         raise ParameterError(f"params file {path}: cannot be read ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise ParameterError(f"params file {path}: not valid YAML (not UTF-8 text)") from None
     try:
         doc = yaml.safe_load(text)
     except yaml.YAMLError as exc:
@@ -209,8 +212,17 @@ def load_params_section(path: str | Path, node_name: str | None = None) -> dict[
             continue
         if not isinstance(section, Mapping) or not isinstance(section.get("ros__parameters"), Mapping):
             raise ParameterError(f"params file {path}: section {key!r} has no ros__parameters mapping")
-        merged.update(section["ros__parameters"])
+        _deep_merge(merged, section["ros__parameters"])
     return merged
+
+
+def _deep_merge(into: dict[str, Any], new: Mapping[str, Any]) -> None:
+    """Merge nested parameter mappings key by key, as ROS does with dotted parameter names."""
+    for key, value in new.items():
+        if isinstance(value, Mapping) and isinstance(into.get(key), dict):
+            _deep_merge(into[key], value)
+        else:
+            into[key] = dict(value) if isinstance(value, Mapping) else value
 
 
 def load_vehicle_params(path: str | Path, node_name: str | None = None) -> VehicleParams:
