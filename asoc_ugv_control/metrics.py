@@ -1,0 +1,246 @@
+"""Tracking metrics from sampled arrays (pure numpy), used by ``reproduce`` and by the bag analysis.
+
+Every input is a time series sampled at the times ``t`` (T,) [s]; the metrics are
+plain sample statistics (RMS = root of the mean of the squares over the
+samples), so sample uniformly in time for time averages.
+
+The quantities are those of the paper's Section III-B:
+
+* position error ``|(X, Y) - (X_d, Y_d)|`` [m] (the paper's "total path tracking error"),
+* heading error ``phi - phi_d`` wrapped to (-pi, pi] [rad],
+* absolute speed ``|(Xdot, Ydot)|`` [m/s] (the paper's "absolute velocity"),
+
+and, around each corner of the reference (where the direction of travel
+changes), on the window that reaches halfway to the neighbouring corners
+(for the first and the last corner, as far outwards as inwards, so that a
+start or a stop is not taken for a corner; a single corner's window is the
+whole record):
+
+* ``min_corner_speed_pct``: the lowest speed in any corner window, as a
+  percentage of ``desired_speed`` (the paper: "does not fall below 44 % of
+  the desired 3 m/s");
+* ``time_to_regain_speed_s``: duration of the speed dip, from the first time
+  the speed falls below ``(1 - speed_tolerance) desired_speed`` in the window
+  to the first time after the window's minimum that it is back above it
+  (0 if it never dips; NaN if it is not back within the window), averaged
+  over the corners (``max_time_to_regain_speed_s``: the worst);
+* ``caster_quarter_turn_time_s``: how long a caster takes to turn at a
+  corner, from 5 % to 95 % of its heading change across the window (the
+  change is the heading at the window's end minus at its start; on the step
+  trajectory a quarter turn, pi/2), averaged over the corners, for caster
+  ``caster_index`` (the paper plots one caster).
+
+Corners are taken from ``corner_times`` if given; otherwise they are found in
+the reference: the direction of the desired velocity (``velocity_d`` if given,
+else differences of ``pose_d``) turns by more than ``corner_angle`` [rad]
+within ``corner_window`` [s]; each run of such samples is one corner at its
+middle. Sharp corners and short blends are found; smooth curves turning slower
+than ``corner_angle / corner_window`` are not corners.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["MetricsError", "detect_corners", "tracking_metrics", "wrap"]
+
+
+class MetricsError(ValueError):
+    """The arrays given to a metric have inconsistent shapes or are empty."""
+
+
+def wrap(angle: np.ndarray) -> np.ndarray:
+    """Wrap angles [rad] to (-pi, pi]."""
+    return np.pi - np.mod(np.pi - np.asarray(angle, dtype=float), 2.0 * np.pi)
+
+
+def _series(name: str, a: np.ndarray | None, n: int, width: int | None) -> np.ndarray | None:
+    if a is None:
+        return None
+    a = np.asarray(a, dtype=float)
+    want = (n,) if width is None else (n, width)
+    if width == -1:
+        if a.ndim != 2 or a.shape[0] != n:
+            raise MetricsError(f"{name} must have shape ({n}, k), got {a.shape}")
+        return a
+    if a.shape != want:
+        raise MetricsError(f"{name} must have shape {want}, got {a.shape}")
+    return a
+
+
+def detect_corners(
+    t: np.ndarray,
+    velocity_d: np.ndarray,
+    *,
+    corner_angle: float = math.radians(30.0),
+    corner_window: float = 0.5,
+    min_speed: float = 1e-3,
+) -> np.ndarray:
+    """Times [s] of the corners of a reference velocity ``velocity_d`` (T, >= 2), see the module docstring.
+
+    Samples slower than ``min_speed`` [m/s] have no direction and are skipped.
+    """
+    t = np.asarray(t, dtype=float)
+    v = np.asarray(velocity_d, dtype=float)[:, :2]
+    moving = np.hypot(v[:, 0], v[:, 1]) > min_speed
+    if np.count_nonzero(moving) < 2:
+        return np.zeros(0)
+    tm = t[moving]
+    theta = np.unwrap(np.arctan2(v[moving, 1], v[moving, 0]))
+    half = 0.5 * corner_window
+    ahead = np.interp(tm + half, tm, theta)
+    behind = np.interp(tm - half, tm, theta)
+    turning = np.abs(ahead - behind) > corner_angle
+    if not turning.any():
+        return np.zeros(0)
+    edges = np.diff(turning.astype(np.int8), prepend=0, append=0)
+    starts = np.flatnonzero(edges == 1)
+    stops = np.flatnonzero(edges == -1) - 1
+    return 0.5 * (tm[starts] + tm[stops])
+
+
+def _windows(t: np.ndarray, corners: np.ndarray) -> list[tuple[int, int, int]]:
+    """(first sample, corner sample, last sample + 1) of each corner's window."""
+    out = []
+    gaps = np.diff(corners)
+    for k, tc in enumerate(corners):
+        # halfway to the neighbouring corners; at the first and last corner as far out as in
+        before = gaps[k - 1] if k > 0 else (gaps[0] if gaps.size else np.inf)
+        after = gaps[k] if k < gaps.size else (gaps[-1] if gaps.size else np.inf)
+        lo, hi = tc - 0.5 * before, tc + 0.5 * after
+        i0 = int(np.searchsorted(t, lo, side="left"))
+        i1 = int(np.searchsorted(t, hi, side="left"))
+        ic = int(np.searchsorted(t, tc, side="left"))
+        if i1 - i0 >= 2:
+            out.append((i0, min(max(ic, i0), i1 - 1), i1))
+    return out
+
+
+def _first_crossing(t: np.ndarray, y: np.ndarray, level: float, rising: bool) -> float:
+    """First time y crosses ``level`` (linear interpolation), NaN if never."""
+    hit = y >= level if rising else y <= level
+    idx = np.flatnonzero(hit)
+    if idx.size == 0:
+        return math.nan
+    i = int(idx[0])
+    if i == 0:
+        return float(t[0])
+    y0, y1 = y[i - 1], y[i]
+    frac = (level - y0) / (y1 - y0) if y1 != y0 else 0.0
+    return float(t[i - 1] + frac * (t[i] - t[i - 1]))
+
+
+def tracking_metrics(  # noqa: PLR0913
+    t: np.ndarray,
+    pose: np.ndarray,
+    pose_d: np.ndarray,
+    velocity: np.ndarray,
+    *,
+    desired_speed: float | None = None,
+    alpha: np.ndarray | None = None,
+    velocity_d: np.ndarray | None = None,
+    corner_times: np.ndarray | None = None,
+    caster_index: int = 0,
+    speed_tolerance: float = 0.05,
+    corner_angle: float = math.radians(30.0),
+    corner_window: float = 0.5,
+) -> dict[str, float]:
+    """Tracking metrics of one run; see the module docstring for each quantity.
+
+    Parameters
+    ----------
+    t : (T,) [s], increasing
+    pose, pose_d : (T, 3)
+        Measured and desired ``X [m], Y [m], phi [rad]``.
+    velocity : (T, 3)
+        Measured inertial velocity ``Xdot, Ydot [m/s], phidot [rad/s]``.
+    desired_speed : float, optional
+        The path's nominal speed [m/s]; needed for the corner speed metrics.
+    alpha : (T, n), optional
+        Absolute caster headings [rad] (any wrapping; they are unwrapped).
+    velocity_d : (T, 3), optional
+        Desired velocity, to find the corners (else differences of ``pose_d``).
+    corner_times : (C,) [s], optional
+        The corners, if known (then no detection).
+
+    Returns
+    -------
+    dict
+        ``rms_position_error_m``, ``max_position_error_m``, ``final_position_error_m``,
+        ``rms_heading_error_rad``, ``max_heading_error_rad``, ``rms_speed_mps``,
+        ``mean_speed_mps``, ``duration_s``, ``n_corners``, and with ``desired_speed``:
+        ``min_corner_speed_pct``, ``time_to_regain_speed_s``, ``max_time_to_regain_speed_s``,
+        and with ``alpha`` also ``caster_quarter_turn_time_s``. Values that cannot be
+        computed (no corners) are NaN.
+    """
+    t = np.asarray(t, dtype=float)
+    if t.ndim != 1 or t.shape[0] < 2:
+        raise MetricsError(f"t must be a 1-D array of at least 2 samples, got shape {t.shape}")
+    if not np.all(np.diff(t) > 0.0):
+        raise MetricsError("t must be strictly increasing")
+    n = t.shape[0]
+    pose = _series("pose", pose, n, 3)
+    pose_d = _series("pose_d", pose_d, n, 3)
+    velocity = _series("velocity", velocity, n, 3)
+    velocity_d = _series("velocity_d", velocity_d, n, 3)
+    alpha = _series("alpha", alpha, n, -1)
+
+    err = np.hypot(pose[:, 0] - pose_d[:, 0], pose[:, 1] - pose_d[:, 1])
+    head = np.abs(wrap(pose[:, 2] - pose_d[:, 2]))
+    speed = np.hypot(velocity[:, 0], velocity[:, 1])
+    out: dict[str, float] = {
+        "rms_position_error_m": float(np.sqrt(np.mean(err**2))),
+        "max_position_error_m": float(np.max(err)),
+        "final_position_error_m": float(err[-1]),
+        "rms_heading_error_rad": float(np.sqrt(np.mean(head**2))),
+        "max_heading_error_rad": float(np.max(head)),
+        "rms_speed_mps": float(np.sqrt(np.mean(speed**2))),
+        "mean_speed_mps": float(np.mean(speed)),
+        "duration_s": float(t[-1] - t[0]),
+    }
+    if corner_times is None:
+        vd = velocity_d if velocity_d is not None else np.gradient(pose_d, t, axis=0)
+        corners = detect_corners(t, vd, corner_angle=corner_angle, corner_window=corner_window)
+    else:
+        corners = np.sort(np.asarray(corner_times, dtype=float).reshape(-1))
+    windows = _windows(t, corners)
+    out["n_corners"] = float(len(windows))
+    if desired_speed is not None:
+        if not desired_speed > 0.0:
+            raise MetricsError(f"desired_speed [m/s] must be > 0, got {desired_speed!r}")
+        level = (1.0 - speed_tolerance) * desired_speed
+        lows, regains = [], []
+        for i0, _ic, i1 in windows:
+            tw, sw = t[i0:i1], speed[i0:i1]
+            j = int(np.argmin(sw))
+            lows.append(float(sw[j]))
+            if sw[j] >= level:
+                regains.append(0.0)
+                continue
+            t_drop = _first_crossing(tw, sw, level, rising=False)
+            t_back = _first_crossing(tw[j:], sw[j:], level, rising=True)
+            regains.append(t_back - t_drop)
+        out["min_corner_speed_pct"] = 100.0 * min(lows) / desired_speed if lows else math.nan
+        finite = [r for r in regains if math.isfinite(r)]
+        nan_any = len(finite) < len(regains)
+        out["time_to_regain_speed_s"] = math.nan if (not regains or nan_any) else float(np.mean(finite))
+        out["max_time_to_regain_speed_s"] = math.nan if (not regains or nan_any) else float(np.max(finite))
+    if alpha is not None:
+        if not 0 <= caster_index < alpha.shape[1]:
+            raise MetricsError(f"caster_index must be in [0, {alpha.shape[1]}), got {caster_index}")
+        a = np.unwrap(alpha[:, caster_index])
+        turns = []
+        for i0, _ic, i1 in windows:
+            tw, aw = t[i0:i1], a[i0:i1]
+            change = aw[-1] - aw[0]
+            if abs(change) < 1e-3:
+                continue
+            rel = (aw - aw[0]) / change  # 0 before the turn, 1 after it
+            t05 = _first_crossing(tw, rel, 0.05, rising=True)
+            t95 = _first_crossing(tw, rel, 0.95, rising=True)
+            if math.isfinite(t05) and math.isfinite(t95):
+                turns.append(t95 - t05)
+        out["caster_quarter_turn_time_s"] = float(np.mean(turns)) if turns else math.nan
+    return out
