@@ -168,7 +168,7 @@ def test_install_layout(workspace: Workspace) -> None:
 
 
 _INDEX_PROBE = """
-import json, os
+import importlib.metadata, json, os
 from ament_index_python.packages import get_package_prefix, get_package_share_directory, get_packages_with_prefixes
 import asoc_ugv_sim
 from asoc_ugv_sim.params import load_vehicle_params, VehicleParams
@@ -179,6 +179,7 @@ print(json.dumps({
     "share": share,
     "packages": sorted(get_packages_with_prefixes()),
     "module": asoc_ugv_sim.__file__,
+    "distribution": str(importlib.metadata.distribution("asoc_ugv").locate_file("")),
     "config_is_table2": load_vehicle_params(os.path.join(share, "config", "asoc_ugv.yaml")) == VehicleParams.table2(),
 }))
 """
@@ -196,6 +197,8 @@ def test_ament_index_finds_the_installed_package(workspace: Workspace, ros_env: 
     assert PACKAGE in found["packages"]
     # the installed copy, not the source tree (the editable install would also import)
     assert Path(found["module"]).resolve().is_relative_to(prefix), found["module"]
+    # and the console scripts' entry points resolve to the installed distribution too
+    assert Path(found["distribution"]).resolve().is_relative_to(prefix), found["distribution"]
     assert found["config_is_table2"] is True
 
 
