@@ -41,6 +41,13 @@ ModelVariant = Literal["exact", "paper"]
 _VARIANTS = ("exact", "paper")
 
 
+def _check_steps(steps: int) -> int:
+    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 0:
+        msg = f"steps must be an integer >= 0, got {steps!r}"
+        raise ValueError(msg)
+    return int(steps)
+
+
 def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
     """Wrap to (-pi, pi]."""
     wrapped = np.pi - np.mod(np.pi - np.asarray(angle, dtype=float), 2.0 * np.pi)
@@ -171,6 +178,8 @@ class AsocModel:
     def step(self, x: np.ndarray, tau: np.ndarray | Sequence[float], dt: float, steps: int = 1) -> np.ndarray:
         """Advance ``x`` in place by ``steps`` RK4 steps of ``dt`` [s] with ``tau`` held; returns ``x``.
 
+        The model object keeps scratch buffers: use one model per thread.
+
         Classical RK4 with a fixed step: the state is minimal (the no-slip
         constraints are built into it, so there is nothing to project back), the
         right-hand side is smooth, and a fixed step keeps the simulator
@@ -183,7 +192,7 @@ class AsocModel:
         if not dt > 0.0:
             msg = f"dt must be > 0 [s], got {dt!r}"
             raise ValueError(msg)
-        _kernels.rk4_steps(x, self._check_tau(tau), float(dt), int(steps), self._prm, self._pts, self._exact, self._work)
+        _kernels.rk4_steps(x, self._check_tau(tau), float(dt), _check_steps(steps), self._prm, self._pts, self._exact, self._work)
         return x
 
     def step_batch(self, xs: np.ndarray, taus: np.ndarray, dt: float, steps: int = 1) -> np.ndarray:
@@ -201,7 +210,7 @@ class AsocModel:
         if not dt > 0.0:
             msg = f"dt must be > 0 [s], got {dt!r}"
             raise ValueError(msg)
-        _kernels.rk4_steps_batch(xs, taus, float(dt), int(steps), self._prm, self._pts, self._exact)
+        _kernels.rk4_steps_batch(xs, taus, float(dt), _check_steps(steps), self._prm, self._pts, self._exact)
         return xs
 
     def swivel_angles(self, x: np.ndarray) -> np.ndarray:

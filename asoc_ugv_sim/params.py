@@ -16,6 +16,7 @@ Symbols follow Table I of Khan and Spenko; the field names say what they are.
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -82,7 +83,7 @@ class VehicleParams:
     def __post_init__(self) -> None:
         for name, (sym, unit, rule) in _SCALARS.items():
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
+            if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
                 raise ParameterError(f"vehicle.{name} ({sym} [{unit}]): must be a number, got {value!r}")
             value = float(value)
             object.__setattr__(self, name, value)
@@ -94,11 +95,13 @@ class VehicleParams:
                 raise ParameterError(f"vehicle.{name} ({sym} [{unit}]): must be >= 0, got {value!r}")
         for name, (sym, unit) in _ARRAYS.items():
             value = getattr(self, name)
+            if isinstance(value, np.ndarray):
+                value = value.tolist()
             if isinstance(value, (str, bytes)) or not isinstance(value, Sequence):
                 raise ParameterError(f"vehicle.{name} ({sym} [{unit}]): must be a list of numbers, got {value!r}")
             items = []
             for j, item in enumerate(value):
-                if isinstance(item, bool) or not isinstance(item, (int, float)) or not math.isfinite(item):
+                if isinstance(item, (bool, np.bool_)) or not isinstance(item, numbers.Real) or not math.isfinite(item):
                     raise ParameterError(
                         f"vehicle.{name}[{j}] ({sym} [{unit}]): must be a finite number, got {item!r}"
                     )

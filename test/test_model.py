@@ -687,3 +687,14 @@ def test_model_rejects_bad_input() -> None:
         model.step_batch(np.zeros((2, 17)), np.zeros((2, 8)), 1e-3)
     with pytest.raises(ValueError, match=r"taus must have shape \(2, 8\)"):
         model.step_batch(np.zeros((2, 18)), np.zeros((3, 8)), 1e-3)
+
+
+@pytest.mark.parametrize("steps", [2.5, -1, True, "3"])
+def test_step_count_must_be_a_non_negative_integer(steps: object) -> None:
+    # int(2.5) would silently run 2 steps and -1 would run none: both are refused.
+    model = AsocModel(VehicleParams.table2())
+    x = model.initial_state()
+    with pytest.raises(ValueError, match="steps"):
+        model.step(x, np.zeros(8), 1e-3, steps)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="steps"):
+        model.step_batch(x[None, :].copy(), np.zeros((1, 8)), 1e-3, steps)  # type: ignore[arg-type]

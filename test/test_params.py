@@ -404,3 +404,21 @@ def test_node_section_overrides_one_vehicle_parameter_as_ros_does(tmp_path: Path
     }
     path = write_params(tmp_path / "partial_override.yaml", doc)
     assert load_vehicle_params(path, node_name="simulator") == make(chassis_mass=5.0)
+
+
+def test_numpy_numbers_and_arrays_are_accepted_as_plain_floats() -> None:
+    # Users build vehicles in notebooks from numpy values: np.float32 scalars and arrays
+    # must be accepted and stored as plain Python floats / tuples (hashable, frozen).
+    import dataclasses
+
+    p = dataclasses.replace(
+        VehicleParams.table2(),
+        chassis_mass=np.float32(2.5),
+        caster_mount_radius=np.array([0.5, 0.5, 0.5]),
+        caster_mount_angle=np.array([0.0, 2.0, 4.0]),
+    )
+    assert type(p.chassis_mass) is float and p.chassis_mass == 2.5
+    assert p.caster_mount_radius == (0.5, 0.5, 0.5)
+    assert p.n_casters == 3
+    with pytest.raises(ParameterError, match="chassis_mass"):
+        dataclasses.replace(VehicleParams.table2(), chassis_mass=np.bool_(True))
