@@ -33,6 +33,7 @@ from typing import Any
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -183,6 +184,12 @@ class RecorderNode(Node):
         )
 
     def _read_parameters(self) -> RecorderConfig:
+        try:
+            return self._declare_and_validate()
+        except (ParameterException, ValueError) as exc:
+            raise SystemExit(f"recorder: {exc}") from None
+
+    def _declare_and_validate(self) -> RecorderConfig:
         def desc(text: str, **kw: Any) -> ParameterDescriptor:
             return ParameterDescriptor(description=text, read_only=True, **kw)
 
@@ -207,22 +214,19 @@ class RecorderNode(Node):
             "metadata": p("metadata", string_array, desc("KEY=VALUE pairs stored in the bag's custom_data")).value,
             "status_period": p("status_period", 5.0, desc("period [s] of the progress log line; 0 = never", floating_point_range=frange(0.0, 3600.0))).value,
         }
-        try:
-            return RecorderConfig(
-                output=values["output"] or _default_output(),
-                topics=tuple(values["topics"] or ()),
-                exclude=values["exclude"],
-                include_hidden=bool(values["include_hidden"]),
-                compression=values["compression"],
-                chunk_size=int(values["chunk_size"]),
-                flush_period=float(values["flush_period"]),
-                discovery_period=float(values["discovery_period"]),
-                queue_depth=int(values["queue_depth"]),
-                metadata=_parse_meta(list(values["metadata"] or ())),
-                status_period=float(values["status_period"]),
-            )
-        except ValueError as exc:
-            raise SystemExit(f"recorder: {exc}") from None
+        return RecorderConfig(
+            output=values["output"] or _default_output(),
+            topics=tuple(values["topics"] or ()),
+            exclude=values["exclude"],
+            include_hidden=bool(values["include_hidden"]),
+            compression=values["compression"],
+            chunk_size=int(values["chunk_size"]),
+            flush_period=float(values["flush_period"]),
+            discovery_period=float(values["discovery_period"]),
+            queue_depth=int(values["queue_depth"]),
+            metadata=_parse_meta(list(values["metadata"] or ())),
+            status_period=float(values["status_period"]),
+        )
 
     # -- discovery
 

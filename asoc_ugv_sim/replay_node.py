@@ -32,6 +32,7 @@ from typing import Any
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.duration import Duration
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -172,6 +173,12 @@ class ReplayNode(Node):
         )
 
     def _read_parameters(self) -> ReplayConfig:
+        try:
+            return self._declare_and_validate()
+        except (ParameterException, ValueError) as exc:
+            raise SystemExit(f"replay: {exc}") from None
+
+    def _declare_and_validate(self) -> ReplayConfig:
         def desc(text: str, **kw: Any) -> ParameterDescriptor:
             return ParameterDescriptor(description=text, read_only=True, **kw)
 
@@ -193,22 +200,19 @@ class ReplayNode(Node):
             "wait_timeout": p("wait_timeout", 10.0, desc("longest wait [s] for subscribers")).value,
             "delay": p("delay", 0.0, desc("wait [s] before the first message (after any wait for subscribers)")).value,
         }
-        try:
-            return ReplayConfig(
-                bag=v["bag"],
-                rate=float(v["rate"]),
-                start_offset=float(v["start_offset"]),
-                loop=bool(v["loop"]),
-                topics=tuple(v["topics"] or ()),
-                remap=_parse_remap(v["remap"] or ()),
-                clock_rate=float(v["clock_rate"]),
-                tick_period=float(v["tick_period"]),
-                wait_for_subscribers=bool(v["wait_for_subscribers"]),
-                wait_timeout=float(v["wait_timeout"]),
-                delay=float(v["delay"]),
-            )
-        except ValueError as exc:
-            raise SystemExit(f"replay: {exc}") from None
+        return ReplayConfig(
+            bag=v["bag"],
+            rate=float(v["rate"]),
+            start_offset=float(v["start_offset"]),
+            loop=bool(v["loop"]),
+            topics=tuple(v["topics"] or ()),
+            remap=_parse_remap(v["remap"] or ()),
+            clock_rate=float(v["clock_rate"]),
+            tick_period=float(v["tick_period"]),
+            wait_for_subscribers=bool(v["wait_for_subscribers"]),
+            wait_timeout=float(v["wait_timeout"]),
+            delay=float(v["delay"]),
+        )
 
     # -- time
 
