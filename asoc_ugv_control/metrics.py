@@ -146,6 +146,7 @@ def tracking_metrics(  # noqa: PLR0913
     speed_tolerance: float = 0.05,
     corner_angle: float = math.radians(30.0),
     corner_window: float = 0.5,
+    speed_window: tuple[float, float] | None = None,
 ) -> dict[str, float]:
     """Tracking metrics of one run; see the module docstring for each quantity.
 
@@ -164,6 +165,9 @@ def tracking_metrics(  # noqa: PLR0913
         Desired velocity, to find the corners (else differences of ``pose_d``).
     corner_times : (C,) [s], optional
         The corners, if known (then no detection).
+    speed_window : (t0, t1) [s], optional
+        Compute ``rms_speed_mps`` and ``mean_speed_mps`` over ``t0 <= t <= t1`` only
+        (e.g. the cruise between a blended start and stop); default the whole record.
 
     Returns
     -------
@@ -190,14 +194,19 @@ def tracking_metrics(  # noqa: PLR0913
     err = np.hypot(pose[:, 0] - pose_d[:, 0], pose[:, 1] - pose_d[:, 1])
     head = np.abs(wrap(pose[:, 2] - pose_d[:, 2]))
     speed = np.hypot(velocity[:, 0], velocity[:, 1])
+    cruise = speed
+    if speed_window is not None:
+        cruise = speed[(t >= speed_window[0]) & (t <= speed_window[1])]
+        if cruise.size == 0:
+            raise MetricsError(f"speed_window {tuple(speed_window)} holds no sample")
     out: dict[str, float] = {
         "rms_position_error_m": float(np.sqrt(np.mean(err**2))),
         "max_position_error_m": float(np.max(err)),
         "final_position_error_m": float(err[-1]),
         "rms_heading_error_rad": float(np.sqrt(np.mean(head**2))),
         "max_heading_error_rad": float(np.max(head)),
-        "rms_speed_mps": float(np.sqrt(np.mean(speed**2))),
-        "mean_speed_mps": float(np.mean(speed)),
+        "rms_speed_mps": float(np.sqrt(np.mean(cruise**2))),
+        "mean_speed_mps": float(np.mean(cruise)),
         "duration_s": float(t[-1] - t[0]),
     }
     if corner_times is None:

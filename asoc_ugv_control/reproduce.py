@@ -277,6 +277,7 @@ def _run(
         desired_speed=sc.speed,
         alpha=run.alpha,
         corner_times=traj.corner_times(),
+        speed_window=traj.cruise_window,
     )
     return Row(
         scenario=sc.name,

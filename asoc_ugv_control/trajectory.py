@@ -347,6 +347,14 @@ class Trajectory:
         """Last pose (3,), yaw unwrapped."""
         return self._p[-1].copy()
 
+    @property
+    def cruise_window(self) -> tuple[float, float]:
+        """(start, end) [s] of the time between the start ramp and the stop ramp (whole trajectory if none)."""
+        prof = self._rate
+        if prof.ramp <= 0.0 or prof.length <= 0.0:
+            return 0.0, self.duration
+        return float(prof.t_up), float(prof.t_down)
+
     def time_of(self, path_time: np.ndarray | float) -> np.ndarray:
         """Times [s] at which the reference passes the given path times (inverse of ``sigma``)."""
         s = np.asarray(path_time, dtype=float)
