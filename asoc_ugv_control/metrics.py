@@ -14,7 +14,7 @@ and, around each corner of the reference (where the direction of travel
 changes), on the window that reaches halfway to the neighbouring corners
 (for the first and the last corner, as far outwards as inwards, so that a
 start or a stop is not taken for a corner; a single corner's window is the
-whole record):
+whole record), and inside ``speed_window`` if one is given:
 
 * ``min_corner_speed_pct``: the lowest speed in any corner window, as a
   percentage of ``desired_speed`` (the paper: "does not fall below 44 % of
@@ -101,7 +101,7 @@ def detect_corners(
     return 0.5 * (tm[starts] + tm[stops])
 
 
-def _windows(t: np.ndarray, corners: np.ndarray) -> list[tuple[int, int, int]]:
+def _windows(t: np.ndarray, corners: np.ndarray, bounds: tuple[float, float] | None) -> list[tuple[int, int, int]]:
     """(first sample, corner sample, last sample + 1) of each corner's window."""
     out = []
     gaps = np.diff(corners)
@@ -110,6 +110,8 @@ def _windows(t: np.ndarray, corners: np.ndarray) -> list[tuple[int, int, int]]:
         before = gaps[k - 1] if k > 0 else (gaps[0] if gaps.size else np.inf)
         after = gaps[k] if k < gaps.size else (gaps[-1] if gaps.size else np.inf)
         lo, hi = tc - 0.5 * before, tc + 0.5 * after
+        if bounds is not None:
+            lo, hi = max(lo, bounds[0]), min(hi, bounds[1])
         i0 = int(np.searchsorted(t, lo, side="left"))
         i1 = int(np.searchsorted(t, hi, side="left"))
         ic = int(np.searchsorted(t, tc, side="left"))
@@ -167,7 +169,8 @@ def tracking_metrics(  # noqa: PLR0913
         The corners, if known (then no detection).
     speed_window : (t0, t1) [s], optional
         Compute ``rms_speed_mps`` and ``mean_speed_mps`` over ``t0 <= t <= t1`` only
-        (e.g. the cruise between a blended start and stop); default the whole record.
+        (e.g. the cruise between a blended start and stop), and keep the corner
+        windows inside it; default the whole record.
 
     Returns
     -------
@@ -214,7 +217,7 @@ def tracking_metrics(  # noqa: PLR0913
         corners = detect_corners(t, vd, corner_angle=corner_angle, corner_window=corner_window)
     else:
         corners = np.sort(np.asarray(corner_times, dtype=float).reshape(-1))
-    windows = _windows(t, corners)
+    windows = _windows(t, corners, speed_window)
     out["n_corners"] = float(len(windows))
     if desired_speed is not None:
         if not desired_speed > 0.0:

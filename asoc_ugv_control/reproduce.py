@@ -223,7 +223,7 @@ class Row:
 
 def scenarios(quick: bool = False) -> list[Scenario]:
     """The reconstructed trajectories (``quick``: shorter versions for tests)."""
-    step_size, stairs = (3.0, 1) if quick else (6.0, 3)
+    step_size, stairs = (6.0, 1) if quick else (6.0, 3)
     t1_size = 0.5 if quick else 1.0
     return [
         Scenario("trajectory1", make_path("trajectory1", size=t1_size), 1.0, 1.0, "trajectory 1"),

@@ -136,6 +136,12 @@ def test_corner_windows_split_between_corners() -> None:
     # dips at 2 s and 6 s: none -> 0; at 4 s: |d| < 0.2 (1 - 0.05 / 0.8) -> 0.375 s; mean 0.125 s
     assert m["time_to_regain_speed_s"] == pytest.approx(0.375 / 3, abs=1e-6)
     assert m["max_time_to_regain_speed_s"] == pytest.approx(0.375, abs=1e-6)
+    # a single corner's window is the whole record, start included (speed 0 at t < 0.5) ...
+    m = tracking_metrics(t, pose, pose, vel, desired_speed=1.0, corner_times=[6.0])
+    assert m["min_corner_speed_pct"] == pytest.approx(0.0)
+    # ... unless a speed_window (the cruise) bounds it: [1, 8) holds the 20 % dip at 4 s
+    m = tracking_metrics(t, pose, pose, vel, desired_speed=1.0, corner_times=[6.0], speed_window=(1.0, 8.0))
+    assert m["min_corner_speed_pct"] == pytest.approx(20.0, abs=1e-6)
 
 
 def test_detect_corners_sharp_and_blended_but_not_smooth_curves() -> None:
