@@ -16,6 +16,11 @@ stamp time through ``/odom``), clipped to where the reference exists; without st
 messages it is the span of the reference. Metrics are sampled at the odometry stamps in
 the window, with the reference interpolated linearly to them.
 
+Speeds: ``rms_speed_mps`` is taken over the cruise, from the first to the last time the
+reference is at 99 % of its peak speed (without the start and stop ramps); corner speeds
+are in percent of the desired speed (``--desired-speed``, else the bag's ``desired_speed``
+metadata, else the reference's peak speed).
+
 Rates: the control rate and its jitter come from the receive (log) times of the torque
 commands (the message has no header); the physics/publish rate from the ``/odom`` header
 stamps. Jitter is the standard deviation of the period [ms].
@@ -248,11 +253,17 @@ def analyze_bag(  # noqa: PLR0915
             else:
                 notes.append(f"{JOINT_STATES} has no caster*_swivel_joint")
 
+        # Cruise: from the first to the last time the reference is at (99 % of) its peak speed,
+        # which leaves out a start and a stop ramp of the trajectory's time scaling.
+        speed_d = np.hypot(velocity_d[:, 0], velocity_d[:, 1])
+        at_peak = np.flatnonzero(speed_d >= 0.99 * float(np.max(speed_d))) if np.max(speed_d) > 0 else np.zeros(0, int)
+        cruise = (float(t[at_peak[0]]), float(t[at_peak[-1]])) if at_peak.size >= 2 else None  # noqa: PLR2004
         try:
-            m = tracking_metrics(t, pose, pose_d, velocity, desired_speed=desired_speed, alpha=alpha, velocity_d=velocity_d)
+            common = {"velocity_d": velocity_d, "speed_window": cruise}
+            m = tracking_metrics(t, pose, pose_d, velocity, desired_speed=desired_speed, alpha=alpha, **common)
             if alpha is not None:
                 swings = [
-                    tracking_metrics(t, pose, pose_d, velocity, alpha=alpha, velocity_d=velocity_d, caster_index=k)["caster_quarter_turn_time_s"]
+                    tracking_metrics(t, pose, pose_d, velocity, alpha=alpha, caster_index=k, **common)["caster_quarter_turn_time_s"]
                     for k in range(alpha.shape[1])
                 ]
                 for k, s in enumerate(swings):
@@ -263,6 +274,8 @@ def analyze_bag(  # noqa: PLR0915
             msg = f"{path}: {exc}"
             raise AnalysisError(msg) from exc
         m["desired_speed_mps"] = float(desired_speed)
+        if cruise is not None:
+            m["cruise_start_s"], m["cruise_end_s"] = cruise[0] - lo, cruise[1] - lo
 
         # The controller's own error topic, as a cross-check of the recomputed error.
         if TRACKING_ERROR not in absent:
@@ -325,7 +338,7 @@ _ROWS: tuple[tuple[str, str, float], ...] = (
     ("max_heading_error_rad", "max heading error [deg]", 180 / math.pi),
     ("controller_rms_position_error_m", "RMS error, controller's topic [mm]", 1e3),
     ("desired_speed_mps", "desired speed [m/s]", 1.0),
-    ("rms_speed_mps", "RMS absolute speed [m/s]", 1.0),
+    ("rms_speed_mps", "RMS absolute speed, cruise [m/s]", 1.0),
     ("n_corners", "corners", 1.0),
     ("min_corner_speed_pct", "min corner speed [% desired]", 1.0),
     ("time_to_regain_speed_s", "time to regain speed [s]", 1.0),

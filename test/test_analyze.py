@@ -59,8 +59,8 @@ def _wrap(a: np.ndarray) -> np.ndarray:
     return np.pi - np.mod(np.pi - a, 2 * np.pi)
 
 
-def synthetic_run(e: float = 0.05, dip: float = 0.6, heading: float = 0.1) -> dict[str, np.ndarray]:
-    """The arrays of the run described in the module docstring."""
+def synthetic_run(e: float = 0.05, dip: float = 0.6, heading: float = 0.1, ramp: float = 0.0) -> dict[str, np.ndarray]:
+    """The arrays of the run described in the module docstring (``ramp`` [s]: a start ramp of the speeds)."""
     t = np.arange(401) * DT  # 0 .. 4 s
     before = t < T_C
     pos_d = np.where(before[:, None], np.column_stack([t, 0 * t]), np.column_stack([np.full_like(t, 2.0), t - T_C]))
@@ -69,6 +69,10 @@ def synthetic_run(e: float = 0.05, dip: float = 0.6, heading: float = 0.1) -> di
     beta = 0.7
     pos = pos_d + e * np.array([math.cos(beta), math.sin(beta)])
     speed = 1.0 - dip * np.maximum(0.0, 1.0 - np.abs(t - T_C) / 0.3)
+    if ramp > 0:  # reference and vehicle speed up together from rest
+        scale = np.minimum(1.0, t / ramp)
+        vel_d = vel_d * scale[:, None]
+        speed = speed * scale
     vel = direction * speed[:, None]
     alpha = np.empty((t.size, 4))
     for k, d in enumerate(SWING_DURATIONS):
@@ -171,6 +175,20 @@ def test_known_answers(synthetic: tuple[Path, dict[str, np.ndarray]]) -> None:
     assert m["odom_jitter_ms"] == pytest.approx(0.0, abs=1e-6)
     # Receive times alternate +0 / +0.3 ms on top of the 10 ms stamps: periods 10.3 and 9.7 ms.
     assert m["odom_receive_jitter_ms"] == pytest.approx(0.3, abs=1e-3)
+
+
+def test_rms_speed_is_over_the_cruise(tmp_path: Path) -> None:
+    # With a 0.5 s start ramp the reference reaches its peak (1 m/s) at t = 0.5 s: the RMS
+    # speed is that of the samples from 0.5 s on; the ramp would pull it down.
+    run = synthetic_run(ramp=0.5)
+    write_synthetic_bag(tmp_path / "ramp", run)
+    m = analyze_bag(tmp_path / "ramp", desired_speed=1.0).metrics
+    cruise = run["t"] >= 0.5 - 1e-9
+    assert m["cruise_start_s"] == pytest.approx(0.5, abs=1e-9)
+    assert m["cruise_end_s"] == pytest.approx(4.0, abs=1e-9)
+    assert m["rms_speed_mps"] == pytest.approx(float(np.sqrt(np.mean(run["speed"][cruise] ** 2))), abs=1e-9)
+    assert m["rms_speed_mps"] > float(np.sqrt(np.mean(run["speed"] ** 2))) + 0.01
+    assert m["min_corner_speed_pct"] == pytest.approx(40.0, abs=1e-6)  # the corner is unchanged
 
 
 def test_desired_speed_defaults_to_reference_peak(synthetic: tuple[Path, dict[str, np.ndarray]]) -> None:
