@@ -379,7 +379,8 @@ def _recover(path: Path) -> int:
     print(f"{path}: recovered {report.message_count} messages ({report.reason})")
     for topic, n in report.topics.items():
         print(f"  {topic}: {n}")
-    print(f"  dropped {report.dropped_bytes} bytes of an incomplete last chunk; original kept as {report.backup}")
+    tail = f"dropped {report.dropped_bytes} bytes of an incomplete last record" if report.dropped_bytes else "no incomplete record at the end"
+    print(f"  {tail}; original kept as {report.backup}")
     return 0
 
 
