@@ -36,6 +36,7 @@ from .trajectory import Reference
 __all__ = ["ControllerError", "InverseDynamicsController", "KinematicController"]
 
 _TWO_PI = 2.0 * math.pi
+Vector = np.ndarray | Sequence[float]
 
 
 class ControllerError(ValueError):
@@ -82,7 +83,7 @@ class _TorqueController:
         """Forget the saturation count (the control laws themselves hold no state)."""
         self.saturation_count = 0
 
-    def _load(self, pose, velocity, alpha, wheel_speeds, ref: Reference) -> np.ndarray:  # noqa: ANN001
+    def _load(self, pose: Vector, velocity: Vector, alpha: Vector, wheel_speeds: Vector, ref: Reference) -> np.ndarray:
         """Check the inputs, fill the state vector and the errors e, edot; return the wheel speeds."""
         n = self.n
         x = self._x
@@ -181,7 +182,7 @@ class InverseDynamicsController(_TorqueController):
         self.hold_period = hold_period
         self._aq = np.empty(3)
 
-    def compute(self, pose, velocity, alpha, wheel_speeds, ref: Reference) -> np.ndarray:  # noqa: ANN001
+    def compute(self, pose: Vector, velocity: Vector, alpha: Vector, wheel_speeds: Vector, ref: Reference) -> np.ndarray:
         """Wheel torques (2n,) [N m] for the measured state and the reference.
 
         ``pose`` (3,) inertial, ``velocity`` (3,) inertial frame, ``alpha`` (n,)
@@ -276,7 +277,7 @@ class KinematicController(_TorqueController):
         """``Xdot_c`` (3,) [m/s, m/s, rad/s] of the last :meth:`compute`."""
         return self._vc.copy()
 
-    def compute(self, pose, velocity, alpha, wheel_speeds, ref: Reference) -> np.ndarray:  # noqa: ANN001
+    def compute(self, pose: Vector, velocity: Vector, alpha: Vector, wheel_speeds: Vector, ref: Reference) -> np.ndarray:
         """Wheel torques (2n,) [N m] for the measured state and the reference (same inputs as the ID controller)."""
         omega = self._load(pose, velocity, alpha, wheel_speeds, ref)
         x = self._x

@@ -370,6 +370,16 @@ def _jsonable(value: Any) -> Any:  # noqa: ANN401
     return value
 
 
+def _default_gains(params: VehicleParams) -> dict[str, dict[str, Any]]:
+    """The gains the study's controllers run with (their defaults), read back from instances."""
+    ident = InverseDynamicsController(AsocModel(params, "exact"))
+    kin = KinematicController(AsocModel(params, "exact"))
+    return {
+        "id": {"kp": ident.kp.tolist(), "kd": ident.kd.tolist()},
+        "kinematic": {"kp": kin.kp.tolist(), "wheel_gain": kin.wheel_gain, "servo_sweep": list(SERVO_SWEEP)},
+    }
+
+
 def write_json(path: Path, rows: list[Row], params: VehicleParams, *, quick: bool, elapsed_s: float) -> None:
     """All numbers of the study as JSON (NaN as null)."""
     doc = {
@@ -383,7 +393,7 @@ def write_json(path: Path, rows: list[Row], params: VehicleParams, *, quick: boo
                 {"name": s.name, "poses": s.poses.tolist(), "nominal_speed_mps": s.speed, "max_accel_mps2": s.max_accel}
                 for s in scenarios(quick)
             ],
-            "gains": {"id": {"kp": 3.0, "kd": 1.0}, "kinematic": {"kp": 3.0, "wheel_gain": 2.0}},
+            "gains": _default_gains(params),
         },
         "paper": PAPER,
         "runs": [
