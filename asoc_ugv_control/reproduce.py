@@ -354,7 +354,7 @@ def format_table(rows: list[Row]) -> str:
         cells.append(f"{r.peak_torque_nm:.3g}")
         body.append(cells)
     widths = [max(len(x) for x in col) for col in zip(head, *body, strict=True)]
-    line = lambda cells: " | ".join(c.ljust(w) for c, w in zip(cells, widths, strict=True))  # noqa: E731
+    line = lambda cells: " | ".join(c.ljust(w) for c, w in zip(cells, widths, strict=True)).rstrip()  # noqa: E731
     out = [line(head), "-+-".join("-" * w for w in widths)]
     out += [line(c) for c in body]
     return "\n".join(out)
@@ -522,8 +522,10 @@ def main(argv: list[str] | None = None) -> int:
     elapsed = time.perf_counter() - start
     print(format_table(rows))
     print(
-        f"\n[x]: the paper's value (Section III-B), beside our run of the paper's setting (paper-model plant). "
-        f"{len(rows)} runs, controller {CONTROL_RATE:g} Hz ZOH, plant RK4 {PHYSICS_RATE:g} Hz, {elapsed:.1f} s."
+        "\n[x]: the paper's value (Section III-B) beside our run of the paper's setting (paper-model plant);"
+        " heading [0] stands for the paper's 'negligible', kinematic corner speed [0] for 'approaches zero'."
+        f"\n{len(rows)} runs, controller {CONTROL_RATE:g} Hz ZOH, plant RK4 {PHYSICS_RATE:g} Hz, {elapsed:.1f} s."
+        " See docs/control.md for the reconstruction and every difference."
     )
     written = [] if args.no_plots else write_plots(args.out, rows)
     json_path = args.out / "reproduce.json"
