@@ -34,14 +34,18 @@ def cpu_model() -> str:
     return platform.processor() or "unknown"
 
 
+_DISTRIBUTIONS = {"rclpy": "ros-jazzy-rclpy"}  # module -> pip distribution, where they differ
+
+
 def versions(modules: Iterable[str]) -> str:
-    """``name version`` for each importable module, ``name missing`` otherwise."""
+    """``name version`` for each installed module (from its distribution), ``name missing`` otherwise."""
+    from importlib import metadata
+
     out = []
     for name in modules:
         try:
-            module = __import__(name)
-            out.append(f"{name} {getattr(module, '__version__', '?')}")
-        except ImportError:
+            out.append(f"{name} {metadata.version(_DISTRIBUTIONS.get(name, name))}")
+        except metadata.PackageNotFoundError:
             out.append(f"{name} missing")
     return ", ".join(out)
 
