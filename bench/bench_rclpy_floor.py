@@ -27,7 +27,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -37,45 +36,10 @@ from typing import Any
 
 import numpy as np
 from _common import print_header
+from _ros import Procs, percentiles, ros_env
 
 SCRIPT = Path(__file__).resolve()
 QOS_DEPTH = 10
-
-
-def ros_env(domain_id: int) -> dict[str, str]:
-    """Environment of the child processes: this run's domain, localhost discovery, Fast DDS."""
-    env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = str(domain_id)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env.pop("ROS_LOCALHOST_ONLY", None)
-    env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
-
-
-def stop_process(proc: subprocess.Popen[bytes], timeout: float = 10.0) -> int | None:
-    """SIGINT, then SIGTERM, then SIGKILL to the process group of ``proc`` (its own session)."""
-    if proc.poll() is not None:
-        return proc.returncode
-    for sig, wait in ((signal.SIGINT, timeout), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
-        try:
-            os.killpg(proc.pid, sig)
-        except ProcessLookupError:
-            break
-        try:
-            return proc.wait(timeout=wait)
-        except subprocess.TimeoutExpired:
-            continue
-    return proc.poll()
-
-
-def percentiles(values_ns: list[int] | np.ndarray) -> dict[str, float]:
-    """p50, p99, max and mean [us] of nanosecond samples."""
-    a = np.asarray(values_ns, dtype=float) / 1e3
-    if a.size == 0:
-        return {"n": 0, "p50": float("nan"), "p99": float("nan"), "max": float("nan"), "mean": float("nan")}
-    return {"n": int(a.size), "p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)),
-            "max": float(a.max()), "mean": float(a.mean())}
 
 
 # -- the two roles (child processes) -------------------------------------------------------------
@@ -273,34 +237,21 @@ def run_source(args: argparse.Namespace) -> int:
 
 def measure_floor(executor: str, duration: float, rate: float, domain_id: int, log_dir: Path) -> dict[str, Any]:
     """Start echo and source with ``executor``, wait for the source's figures, stop both."""
-    env = ros_env(domain_id)
     prefix = f"/bench_floor_{os.getpid()}_{executor}"
     common = ["--executor", executor, "--prefix", prefix]
     result_path = log_dir / f"floor_{executor}.json"
-    procs: list[subprocess.Popen[bytes]] = []
-    try:
-        with (log_dir / f"echo_{executor}.log").open("wb") as log:
-            echo = subprocess.Popen(  # noqa: S603
-                [sys.executable, str(SCRIPT), "--role", "echo", *common],
-                stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env, start_new_session=True)
-        procs.append(echo)
-        with (log_dir / f"source_{executor}.log").open("wb") as log:
-            source = subprocess.Popen(  # noqa: S603
-                [sys.executable, str(SCRIPT), "--role", "source", *common, "--echo-pid", str(echo.pid),
-                 "--result", str(result_path), "--duration", str(duration), "--rate", str(rate)],
-                stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env, start_new_session=True)
-        procs.append(source)
+    with Procs(log_dir, ros_env(domain_id)) as procs:
+        echo = procs.start(f"echo_{executor}", [sys.executable, str(SCRIPT), "--role", "echo", *common])
+        source = procs.start(f"source_{executor}", [
+            sys.executable, str(SCRIPT), "--role", "source", *common, "--echo-pid", str(echo.pid),
+            "--result", str(result_path), "--duration", str(duration), "--rate", str(rate)])
         try:
             source.wait(timeout=duration + 90.0)
         except subprocess.TimeoutExpired:
             return {"error": "source did not finish in time"}
         if not result_path.exists():
-            tail = (log_dir / f"source_{executor}.log").read_text(errors="replace")[-2000:]
-            return {"error": f"source exited {source.returncode} without figures:\n{tail}"}
+            return {"error": f"source exited {source.returncode} without figures:\n{procs.log(f'source_{executor}')}"}
         return json.loads(result_path.read_text(encoding="utf-8"))
-    finally:
-        for proc in reversed(procs):
-            stop_process(proc)
 
 
 def print_floor(executor: str, r: dict[str, Any], rate: float) -> None:
