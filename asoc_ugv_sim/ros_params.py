@@ -1,0 +1,543 @@
+"""ROS-side helpers shared by the nodes: parameters, message conversions, the ``main`` boilerplate.
+
+Parameters
+    A node's parameters are the fields of a frozen dataclass; each field is made
+    with :func:`param` (default, description, unit, range or choices).
+    :func:`declare_config` declares every field on the node with a
+    ``ParameterDescriptor`` (description with unit, ``FloatingPointRange`` /
+    ``IntegerRange``, read-only: the nodes read their parameters once, at start-up),
+    reads the values (from ``--ros-args -p`` / ``--params-file``), validates them
+    and returns the dataclass. Any bad value raises :class:`ParameterError` whose
+    message starts with the parameter's name. :func:`declare_vehicle_params` does
+    the same for the ``vehicle.*`` block (no defaults: physical constants come from
+    the params file) and returns a :class:`VehicleParams`. An integer where a
+    floating-point number is expected (``rate: 200`` in YAML) is accepted.
+
+Conversions
+    yaw <-> quaternion, ``builtin_interfaces/Time`` <-> seconds, ``nav_msgs/Path``
+    <-> pose arrays (N, 3) with their stamps.
+
+Running
+    :func:`run_node` is the body of every node's ``main``: ``--help`` without
+    starting ROS, ``rclpy.init``, signals (SIGINT/SIGTERM end the spin while the
+    context is still valid, so a node can publish a last message, e.g. zero
+    torque), a start-up error printed with exit code 2.
+
+This module imports rclpy and message packages; the model and the controllers do not.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import sys
+import textwrap
+import types
+import typing
+from collections.abc import Callable, Sequence
+from dataclasses import MISSING, dataclass, field, fields
+from typing import Any, TypeVar
+
+import numpy as np
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import (
+    InvalidParameterTypeException,
+    InvalidParameterValueException,
+    ParameterUninitializedException,
+)
+from rclpy.parameter import Parameter
+
+from .params import _ARRAYS, _SCALARS, ParameterError, VehicleParams
+
+__all__ = [
+    "ParamSpec",
+    "ParameterError",
+    "PathConversionError",
+    "config_help",
+    "declare_config",
+    "declare_vehicle_params",
+    "param",
+    "path_to_poses",
+    "poses_to_path",
+    "quaternion_to_yaw",
+    "run_node",
+    "sec_to_stamp",
+    "stamp_to_sec",
+    "vehicle_help",
+    "yaw_to_quaternion",
+]
+
+T = TypeVar("T")
+_SPEC_KEY = "asoc_ugv_param"
+
+
+class PathConversionError(ValueError):
+    """A ``nav_msgs/Path`` that cannot be turned into poses; the message names the pose index."""
+
+
+# -- parameter declarations ----------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """How one parameter is declared and checked.
+
+    ``lo``/``hi`` are inclusive bounds (declared as a ROS range); ``gt`` is a
+    strict lower bound checked on top (ROS ranges are inclusive).
+    """
+
+    description: str
+    unit: str = ""
+    lo: float | None = None
+    hi: float | None = None
+    gt: float | None = None
+    choices: tuple[str, ...] = ()
+
+    def text(self) -> str:
+        unit = f" [{self.unit}]" if self.unit else ""
+        return f"{self.description}{unit}"
+
+    def constraint(self) -> str:
+        parts = []
+        if self.choices:
+            parts.append("one of " + ", ".join(self.choices))
+        if self.gt is not None:
+            parts.append(f"> {self.gt:g}")
+        if self.lo is not None:
+            parts.append(f">= {self.lo:g}")
+        if self.hi is not None:
+            parts.append(f"<= {self.hi:g}")
+        return ", ".join(parts)
+
+
+def param(
+    default: Any,
+    description: str,
+    *,
+    unit: str = "",
+    lo: float | None = None,
+    hi: float | None = None,
+    gt: float | None = None,
+    choices: Sequence[str] = (),
+) -> Any:
+    """A dataclass field that is also a ROS parameter (see :func:`declare_config`)."""
+    spec = ParamSpec(description, unit, lo, hi, gt, tuple(choices))
+    if isinstance(default, list):
+        default = tuple(default)
+    return field(default=default, metadata={_SPEC_KEY: spec})
+
+
+def _field_kind(cls: type, name: str, default: Any) -> str:
+    """'double', 'integer', 'bool', 'string' or 'double_array' from the field's annotation."""
+    hints = typing.get_type_hints(cls)
+    hint = hints[name]
+    if hint is bool:
+        return "bool"
+    if hint is int:
+        return "integer"
+    if hint is float:
+        return "double"
+    if hint is str:
+        return "string"
+    origin = typing.get_origin(hint)
+    if origin is tuple:
+        return "double_array"
+    msg = f"{cls.__name__}.{name}: unsupported parameter type {hint!r} (default {default!r})"
+    raise TypeError(msg)
+
+
+_ROS_TYPE = {
+    "double": Parameter.Type.DOUBLE,
+    "integer": Parameter.Type.INTEGER,
+    "bool": Parameter.Type.BOOL,
+    "string": Parameter.Type.STRING,
+    "double_array": Parameter.Type.DOUBLE_ARRAY,
+}
+
+
+def _descriptor(spec: ParamSpec, kind: str) -> ParameterDescriptor:
+    desc = ParameterDescriptor(description=spec.text(), read_only=True)
+    desc.additional_constraints = spec.constraint()
+    if spec.lo is not None and spec.hi is not None:
+        if kind == "double":
+            desc.floating_point_range = [FloatingPointRange(from_value=float(spec.lo), to_value=float(spec.hi), step=0.0)]
+        elif kind == "integer":
+            desc.integer_range = [IntegerRange(from_value=int(spec.lo), to_value=int(spec.hi), step=1)]
+    return desc
+
+
+def _declare_one(node: Any, name: str, kind: str, default: Any, spec: ParamSpec) -> Any:
+    """Declare ``name`` and return its value (None if declared without default and not set)."""
+    desc = _descriptor(spec, kind)
+    initial = _ROS_TYPE[kind] if default is None else (list(default) if kind == "double_array" else default)
+    try:
+        node.declare_parameter(name, initial, desc)
+    except (InvalidParameterTypeException, InvalidParameterValueException):
+        # The given value has another type (an integer for a floating-point parameter is
+        # fine) or is out of the declared range: declare it untyped and unbounded to read
+        # it, and let _check_value accept it or say what is wrong with it.
+        loose = _descriptor(spec, kind)
+        loose.dynamic_typing = True
+        loose.floating_point_range = []
+        loose.integer_range = []
+        node.declare_parameter(name, None, loose)
+    try:
+        return node.get_parameter(name).value
+    except ParameterUninitializedException:
+        return None
+
+
+_KIND_TEXT = {
+    "double": "a floating-point number",
+    "integer": "an integer",
+    "bool": "true or false",
+    "string": "a string",
+    "double_array": "a list of numbers",
+}
+
+
+def _check_value(name: str, kind: str, value: Any, spec: ParamSpec) -> Any:
+    """Type and range check of one value; returns it converted (int -> float, list -> tuple)."""
+    what = spec.text()
+    if kind == "double":
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ParameterError(f"{name}: must be a floating-point number, got {value!r} ({what})")
+        value = float(value)
+        if not math.isfinite(value):
+            raise ParameterError(f"{name}: must be finite, got {value!r} ({what})")
+        _check_range(name, value, spec)
+        return value
+    if kind == "integer":
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ParameterError(f"{name}: must be an integer, got {value!r} ({what})")
+        _check_range(name, value, spec)
+        return value
+    if kind == "bool":
+        if not isinstance(value, bool):
+            raise ParameterError(f"{name}: must be true or false, got {value!r} ({what})")
+        return value
+    if kind == "string":
+        if not isinstance(value, str):
+            raise ParameterError(f"{name}: must be a string, got {value!r} ({what})")
+        if spec.choices and value not in spec.choices:
+            raise ParameterError(f"{name}: must be one of {', '.join(spec.choices)}, got {value!r} ({what})")
+        return value
+    # double_array
+    if isinstance(value, (str, bytes)) or not isinstance(value, Sequence | np.ndarray):
+        raise ParameterError(f"{name}: must be a list of numbers, got {value!r} ({what})")
+    items = []
+    for j, item in enumerate(value):
+        if isinstance(item, bool) or not isinstance(item, (int, float)) or not math.isfinite(item):
+            raise ParameterError(f"{name}[{j}]: must be a finite number, got {item!r} ({what})")
+        _check_range(f"{name}[{j}]", float(item), spec)
+        items.append(float(item))
+    return tuple(items)
+
+
+def _check_range(name: str, value: float, spec: ParamSpec) -> None:
+    if spec.gt is not None and not value > spec.gt:
+        raise ParameterError(f"{name}: must be > {spec.gt:g}, got {value!r} ({spec.text()})")
+    if spec.lo is not None and value < spec.lo:
+        raise ParameterError(f"{name}: must be >= {spec.lo:g}, got {value!r} ({spec.text()})")
+    if spec.hi is not None and value > spec.hi:
+        raise ParameterError(f"{name}: must be <= {spec.hi:g}, got {value!r} ({spec.text()})")
+
+
+def declare_config(node: Any, cls: type[T], prefix: str = "") -> T:
+    """Declare the fields of the frozen dataclass ``cls`` as parameters of ``node`` and read them.
+
+    Every field must come from :func:`param`. The dataclass's ``__post_init__``
+    may check relations between fields and raise :class:`ParameterError`.
+
+    Raises
+    ------
+    ParameterError
+        A value of the wrong type, out of range, not among the choices, or
+        rejected by ``__post_init__``; the message starts with the parameter name.
+    """
+    values: dict[str, Any] = {}
+    for f in fields(cls):  # type: ignore[arg-type]
+        spec = f.metadata.get(_SPEC_KEY)
+        if spec is None:
+            msg = f"{cls.__name__}.{f.name}: not declared with param()"
+            raise TypeError(msg)
+        name = prefix + f.name
+        kind = _field_kind(cls, f.name, f.default)
+        value = _declare_one(node, name, kind, f.default, spec)
+        values[f.name] = _check_value(name, kind, value, spec)
+    return cls(**values)
+
+
+def config_help(cls: type, prefix: str = "") -> str:
+    """One line per parameter of ``cls``: name, default, description, constraint (for ``--help``)."""
+    lines = []
+    for f in fields(cls):
+        spec: ParamSpec = f.metadata[_SPEC_KEY]
+        default = list(f.default) if isinstance(f.default, tuple) else f.default
+        rule = spec.constraint()
+        tail = f"; {rule}" if rule else ""
+        lines.append(f"  {prefix}{f.name} (default {default!r}): {spec.text()}{tail}")
+    return "\n".join(lines)
+
+
+_VEHICLE_TEXT = {
+    "chassis_mass": "mass of the body without casters",
+    "chassis_inertia": "body inertia about the vertical axis through its c.o.m.",
+    "caster_mass": "mass of one ASOC with its wheels",
+    "caster_inertia": "inertia of one ASOC about the vertical axis through its c.o.m.",
+    "caster_com_offset": "caster c.o.m. ahead of the wheel axle, towards the swivel axis",
+    "wheel_split": "distance between the two wheels of a caster",
+    "caster_offset": "swivel axis to wheel axle",
+    "wheel_radius": "wheel radius",
+    "wheel_inertia": "inertia of one wheel about its axle",
+    "gear_ratio": "wheel torque per motor torque",
+    "caster_mount_radius": "distance of each swivel axis from the body origin, one per caster",
+    "caster_mount_angle": "body-frame angle of each swivel axis, one per caster",
+}
+
+
+def _vehicle_spec(name: str) -> tuple[str, ParamSpec, Any]:
+    text = _VEHICLE_TEXT.get(name, name.replace("_", " "))
+    if name in _SCALARS:
+        sym, unit, rule = _SCALARS[name]
+        gt = 0.0 if rule == "gt0" else None
+        lo = 0.0 if rule == "ge0" else None
+        return "double", ParamSpec(f"{text} ({sym})", unit, lo=lo, gt=gt), None
+    sym, unit = _ARRAYS[name]
+    default = next(f.default for f in fields(VehicleParams) if f.name == name)
+    return "double_array", ParamSpec(f"{text} ({sym})", unit), default
+
+
+def declare_vehicle_params(node: Any, prefix: str = "vehicle.") -> VehicleParams:
+    """Declare ``vehicle.*`` on ``node`` and build the :class:`VehicleParams` they describe.
+
+    The scalar constants have no default: a node started without the params file
+    stops with a message saying so.
+    """
+    values: dict[str, Any] = {}
+    for f in fields(VehicleParams):
+        kind, spec, default = _vehicle_spec(f.name)
+        name = prefix + f.name
+        value = _declare_one(node, name, kind, default, spec)
+        if value is None:
+            raise ParameterError(
+                f"{name}: not set ({spec.text()}); physical constants have no default: "
+                "pass --ros-args --params-file config/asoc_ugv.yaml"
+            )
+        values[f.name] = _check_value(name, kind, value, spec)
+    try:
+        return VehicleParams(**values)
+    except ParameterError:
+        raise
+    except (TypeError, ValueError) as exc:  # pragma: no cover - VehicleParams raises ParameterError
+        raise ParameterError(str(exc)) from None
+
+
+def vehicle_help(prefix: str = "vehicle.") -> str:
+    """The ``vehicle.*`` parameters, one line each (for ``--help``)."""
+    lines = []
+    for f in fields(VehicleParams):
+        _, spec, default = _vehicle_spec(f.name)
+        shown = "required" if default is None else f"default {list(default)!r}"
+        lines.append(f"  {prefix}{f.name} ({shown}): {spec.text()}")
+    return "\n".join(lines)
+
+
+# -- conversions ---------------------------------------------------------------------------------
+
+
+def yaw_to_quaternion(yaw: float) -> tuple[float, float, float, float]:
+    """(x, y, z, w) of a rotation by ``yaw`` [rad] about z."""
+    half = 0.5 * yaw
+    return 0.0, 0.0, math.sin(half), math.cos(half)
+
+
+def quaternion_to_yaw(x: float, y: float, z: float, w: float) -> float:
+    """Yaw [rad] in (-pi, pi] of a quaternion, normalised first (REP 103: z up, CCW positive).
+
+    Raises
+    ------
+    ValueError
+        A non-finite component or a zero-norm quaternion.
+    """
+    norm = math.sqrt(x * x + y * y + z * z + w * w)
+    if not math.isfinite(norm):
+        msg = f"quaternion ({x}, {y}, {z}, {w}) is not finite"
+        raise ValueError(msg)
+    if norm < 1e-9:
+        msg = f"quaternion ({x}, {y}, {z}, {w}) has zero norm"
+        raise ValueError(msg)
+    x, y, z, w = x / norm, y / norm, z / norm, w / norm
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def stamp_to_sec(stamp: Any) -> float:
+    """``builtin_interfaces/Time`` -> seconds [s]."""
+    return stamp.sec + 1e-9 * stamp.nanosec
+
+
+def stamp_to_ns(stamp: Any) -> int:
+    """``builtin_interfaces/Time`` -> integer nanoseconds."""
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def sec_to_stamp(t: float, stamp: Any) -> Any:
+    """Write time ``t`` [s] (>= 0) into the ``builtin_interfaces/Time`` ``stamp``; returns it."""
+    ns = round(t * 1e9)
+    stamp.sec, stamp.nanosec = divmod(ns, 1_000_000_000)
+    return stamp
+
+
+def ns_to_stamp(ns: int, stamp: Any) -> Any:
+    """Write integer nanoseconds into ``stamp``; returns it."""
+    stamp.sec, stamp.nanosec = divmod(int(ns), 1_000_000_000)
+    return stamp
+
+
+def path_to_poses(msg: Any) -> tuple[np.ndarray, np.ndarray]:
+    """``nav_msgs/Path`` -> poses (N, 3) [m, m, rad] and stamps (N,) [s] relative to the first pose.
+
+    Yaw comes from each orientation, normalised; it is unwrapped along the path
+    (consecutive yaws differ by less than pi), so a path that turns on the spot
+    several times keeps its turns.
+
+    Raises
+    ------
+    PathConversionError
+        A non-finite position, or an orientation that is not finite or has zero norm;
+        the message names the pose index.
+    """
+    n = len(msg.poses)
+    poses = np.empty((n, 3))
+    stamps_ns = np.empty(n, dtype=np.int64)
+    for i, ps in enumerate(msg.poses):
+        p = ps.pose.position
+        q = ps.pose.orientation
+        if not (math.isfinite(p.x) and math.isfinite(p.y)):
+            raise PathConversionError(f"pose {i}: position ({p.x}, {p.y}) is not finite")
+        try:
+            yaw = quaternion_to_yaw(q.x, q.y, q.z, q.w)
+        except ValueError as exc:
+            raise PathConversionError(f"pose {i}: {exc}") from None
+        poses[i] = (p.x, p.y, yaw)
+        stamps_ns[i] = stamp_to_ns(ps.header.stamp)
+    if n:
+        poses[:, 2] = np.unwrap(poses[:, 2])
+        stamps = (stamps_ns - stamps_ns[0]).astype(float) * 1e-9
+    else:
+        stamps = np.empty(0)
+    return poses, stamps
+
+
+def poses_to_path(
+    poses: np.ndarray, stamps: np.ndarray | None, frame_id: str, path_stamp_ns: int, path_cls: Any, pose_cls: Any
+) -> Any:
+    """Poses (N, 3) and optional stamps (N,) [s, relative] -> a ``nav_msgs/Path`` in ``frame_id``.
+
+    Pose ``i`` is stamped ``path_stamp + stamps[i]``; without stamps every pose
+    carries the path's stamp (equal stamps: untimed, the controller's nominal speed applies).
+    """
+    msg = path_cls()
+    msg.header.frame_id = frame_id
+    ns_to_stamp(path_stamp_ns, msg.header.stamp)
+    out = []
+    for i, (x, y, yaw) in enumerate(np.asarray(poses, dtype=float)):
+        ps = pose_cls()
+        ps.header.frame_id = frame_id
+        offset = 0 if stamps is None else round(float(stamps[i]) * 1e9)
+        ns_to_stamp(path_stamp_ns + offset, ps.header.stamp)
+        ps.pose.position.x = float(x)
+        ps.pose.position.y = float(y)
+        qx, qy, qz, qw = yaw_to_quaternion(float(yaw))
+        ps.pose.orientation.x = qx
+        ps.pose.orientation.y = qy
+        ps.pose.orientation.z = qz
+        ps.pose.orientation.w = qw
+        out.append(ps)
+    msg.poses = out
+    return msg
+
+
+# -- main boilerplate ----------------------------------------------------------------------------
+
+
+def wants_help(argv: Sequence[str]) -> bool:
+    """True if ``-h``/``--help`` is among the non-ROS arguments."""
+    for arg in argv[1:]:
+        if arg == "--ros-args":
+            return False
+        if arg in ("-h", "--help"):
+            return True
+    return False
+
+
+def _raise_interrupt(signum: int, frame: types.FrameType | None) -> None:
+    raise KeyboardInterrupt
+
+
+def run_node(
+    prog: str,
+    usage: str,
+    factory: Callable[[], Any],
+    args: Sequence[str] | None = None,
+) -> int:
+    """Run one node: the body of a node's ``main``; returns the exit code.
+
+    * ``-h``/``--help``: print ``usage`` and return 0 without starting ROS.
+    * Any other argument outside ``--ros-args``: usage error, exit code 2.
+    * ``factory()`` builds the node; a :class:`ParameterError` (bad parameter)
+      is printed to stderr with the program name and returns 2.
+    * SIGINT and SIGTERM end the spin with the context still valid (rclpy's own
+      handlers, which shut the context down first, are not installed), then
+      ``node.on_exit()`` runs if the node has it (a last message), then the
+      node is destroyed and rclpy shut down.
+
+    Note: a signal is handled when the executor next wakes up; every node keeps
+    a timer of at least 10 Hz so that this takes at most ~0.1 s.
+    """
+    import rclpy  # noqa: PLC0415
+    from rclpy.executors import ExternalShutdownException  # noqa: PLC0415
+    from rclpy.signals import SignalHandlerOptions  # noqa: PLC0415
+    from rclpy.utilities import remove_ros_args  # noqa: PLC0415
+
+    argv = list(sys.argv if args is None else args)
+    if wants_help(argv):
+        print(textwrap.dedent(usage).strip())
+        return 0
+    extra = remove_ros_args(argv)[1:]
+    if extra:
+        print(f"{prog}: unexpected argument(s) {' '.join(extra)}; parameters go after --ros-args "
+              f"(-p name:=value, --params-file FILE); see {prog} --help", file=sys.stderr)
+        return 2
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    old_int = signal.signal(signal.SIGINT, _raise_interrupt)
+    old_term = signal.signal(signal.SIGTERM, _raise_interrupt)
+    node = None
+    code = 0
+    try:
+        try:
+            node = factory()
+        except ParameterError as exc:
+            print(f"{prog}: bad parameter: {exc}", file=sys.stderr, flush=True)
+            return 2
+        try:
+            rclpy.spin(node)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        on_exit = getattr(node, "on_exit", None)
+        if on_exit is not None and rclpy.ok():
+            try:
+                on_exit()
+            except KeyboardInterrupt:
+                pass
+    except KeyboardInterrupt:
+        code = 0
+    finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+        signal.signal(signal.SIGINT, old_int)
+        signal.signal(signal.SIGTERM, old_term)
+    return code
