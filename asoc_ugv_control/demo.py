@@ -47,7 +47,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", choices=(*CONTROLLERS, "both"), default="inverse_dynamics")
     p.add_argument("--shape", default="step", help="path shape for send_path (step, square, circle, figure_eight, ...)")
     p.add_argument("--speed", type=float, default=3.0, help="path speed [m/s]")
-    p.add_argument("--size", type=float, default=None, help="path size [m] (shape-specific default if omitted)")
+    p.add_argument("--size", type=float, default=6.0, help="path size [m] (step length, side, radius)")
+    p.add_argument("--steps", type=int, default=3, help="step shape: number of stairs")
+    p.add_argument("--corner", choices=("blend", "impulse"), default="blend", help="corner handling of the controller")
+    p.add_argument("--max-accel", type=float, default=3.0, help="blend: acceleration of corner ramps [m/s^2]")
     p.add_argument("--heading", type=float, default=0.0, help="vehicle heading along the path [rad]")
     p.add_argument("--model", choices=("exact", "paper"), default="exact", help="model of plant and controller")
     p.add_argument("--time-mode", choices=("lockstep", "wall"), default="lockstep", help="simulator time mode")
@@ -129,11 +132,14 @@ def _run_one(args: argparse.Namespace, controller: str, run_dir: Path, params: P
         f"lockstep:={'true' if lockstep else 'false'}",
         "-p",
         f"use_sim_time:={'true' if lockstep else 'false'}",
+        "-p",
+        f"corner:={args.corner}",
+        "-p",
+        f"max_accel:={args.max_accel}",
     ]
     rec_argv = [_bin("recorder"), "--output", str(bag)]
     path_argv = [_bin("send_path"), "--shape", args.shape, "--speed", str(args.speed), "--heading", str(args.heading)]
-    if args.size is not None:
-        path_argv += ["--size", str(args.size)]
+    path_argv += ["--size", str(args.size), "--steps", str(args.steps)]
     print(f"[{controller}] ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, logs in {run_dir / controller}")
     with ProcessGroup(run_dir / controller, env) as group:
         group.start("recorder", rec_argv)
