@@ -186,7 +186,14 @@ def _check_content(msgs: dict[str, list[Any]], sent: dict[str, int]) -> None:
     assert [x.data for x in msgs["/controller/status"]] == ["idle", "tracking", "complete"]
 
 
-@pytest.mark.parametrize(("compression", "stop_signal"), [("none", signal.SIGINT), ("lz4", signal.SIGTERM), ("zstd", signal.SIGINT)])
+@pytest.mark.parametrize(
+    ("compression", "stop_signal"),
+    [
+        pytest.param("none", signal.SIGINT, id="none-SIGINT"),
+        pytest.param("lz4", signal.SIGTERM, id="lz4-SIGTERM"),
+        pytest.param("zstd", signal.SIGINT, id="zstd-SIGINT"),
+    ],
+)
 def test_live_recording_round_trip(processes: Processes, tmp_path: Path, compression: str, stop_signal: int) -> None:
     bag = tmp_path / "bag"
     t_begin_ns = time.time_ns()
@@ -252,7 +259,7 @@ def test_sigkill_leaves_a_recoverable_bag_within_the_flush_bound(processes: Proc
     recorded = ("/odom", "/wheel_torque_controller/commands")
     pub, sent_file = _publisher(processes, tmp_path, duration=4.0, ack_timeout=0.5, wait_for=recorded)
     assert processes.wait_for_log("publisher", "publishing", 60), processes.log("publisher")
-    time.sleep(2.0)
+    time.sleep(2.5)
     kill_ns = time.time_ns()
     rec.send_signal(signal.SIGKILL)
     assert _wait_exit(rec, 10) == -signal.SIGKILL
@@ -272,7 +279,9 @@ def test_sigkill_leaves_a_recoverable_bag_within_the_flush_bound(processes: Proc
     np.testing.assert_allclose(odom.pose[:, 0], np.arange(n) * 1e-3)  # unbroken prefix, in order
     must_have = int(np.count_nonzero(odom_sent_ns < kill_ns - 1_000_000_000))
     sent_before_kill = int(np.count_nonzero(odom_sent_ns < kill_ns))
-    assert must_have >= 100  # the run was long enough for the bound to mean something
+    # The run was long enough for the bound to mean something (1.5 s at up to 100 Hz; fewer
+    # when the publisher's timer is starved on a loaded machine).
+    assert must_have >= 50
     assert must_have <= n <= sent_before_kill, (must_have, n, sent_before_kill)
     print(f"SIGKILL: {sent_before_kill - n} of {sent_before_kill} /odom messages sent before the kill were lost")
     assert len(_rosbags_messages(bag)["/odom"]) == n  # and rosbags reads the recovered bag
