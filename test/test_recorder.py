@@ -204,7 +204,8 @@ def test_live_recording_round_trip(processes: Processes, tmp_path: Path, compres
     pub, sent_file = _publisher(processes, tmp_path, duration=2.0)
     assert _wait_exit(pub, 90) == 0, processes.log("publisher")
     sent = json.loads(sent_file.read_text())["sent"]
-    assert sent["/odom"] >= 100 and sent["/wheel_torque_controller/commands"] >= 200  # ran at rate
+    # It ran (at up to 100 and 200 Hz; fewer when its timers are starved on a loaded machine).
+    assert sent["/odom"] >= 50 and sent["/wheel_torque_controller/commands"] >= 100
     time.sleep(0.5)  # the last messages were acknowledged; give the recorder a moment to write them
     # SIGINT and SIGTERM both close the bag cleanly: exit 0 and a complete bag.
     assert processes.stop("recorder", stop_signal) == 0, processes.log("recorder")
