@@ -11,7 +11,7 @@ Reads only what is in each bag: ``/odom`` (ground truth), ``/controller/referenc
 column per bag, writes ``metrics.json`` and PNG plots into ``--out``.
 
 Time base: header stamps [s] (sim time in the ``sim`` and ``lockstep`` modes). The tracking
-window runs from the status ``tracking`` to ``complete`` (their receive times mapped to
+window runs from the status ``tracking`` to ``complete`` (their send times mapped to
 stamp time through ``/odom``), clipped to where the reference exists; without status
 messages it is the span of the reference. Metrics are sampled at the odometry stamps in
 the window, with the reference interpolated linearly to them.
@@ -22,8 +22,9 @@ are in percent of the desired speed (``--desired-speed``, else the bag's ``desir
 metadata, else the reference's peak speed).
 
 Rates: the control rate and its jitter come from the receive (log) times of the torque
-commands (the message has no header); the physics/publish rate from the ``/odom`` header
-stamps. Jitter is the standard deviation of the period [ms].
+commands (the message has no header), with the jitter of their send (publish) times as well
+(the controller's own timing, without the recorder's); the physics/publish rate from the
+``/odom`` header stamps. Jitter is the standard deviation of the period [ms].
 
 Exit codes: 0 success, 1 a bag is missing, empty, truncated, not MCAP or lacks a needed
 topic (the message names the bag and what is missing), 2 bad arguments.
@@ -51,6 +52,7 @@ from asoc_ugv_sim.bag import (
     read_joint_states,
     read_odometry,
     read_strings,
+    read_times,
     read_vector3_stamped,
 )
 
@@ -140,8 +142,11 @@ def _tracking_window(
     if STATUS not in reader.topics or reader.topics[STATUS].message_count == 0:
         notes.append("no /controller/status: window = span of the reference")
         return lo, hi
-    log_ns, texts = read_strings(reader, STATUS)
-    log_s = (log_ns - base_log_ns) * _NS
+    # Send times, not receive times: a latched status published before the recorder joined
+    # is received (logged) late but keeps its send time.
+    _, texts = read_strings(reader, STATUS)
+    _, sent_ns = read_times(reader, STATUS)
+    log_s = (sent_ns - base_log_ns) * _NS
 
     def to_stamp(t_log: float) -> float:
         return float(np.interp(t_log, odom_log_s, odom_stamp_s))
@@ -307,6 +312,9 @@ def analyze_bag(  # noqa: PLR0915
                     notes.append("no torque limit (metadata torque_limit or --torque-limit): saturation not counted")
                 for key, value in period_stats(tau_t[w]).items():
                     m[f"control_{key}"] = value
+                # Send (publish) times: the controller's own timing, without the recorder's.
+                _, tau_sent_ns = read_times(reader, TORQUES)
+                m["control_send_jitter_ms"] = period_stats((tau_sent_ns[w] - base_log) * _NS)["jitter_ms"]
                 # Receive times of the window, mapped back to stamp time for the plots.
                 series["tau_t"] = np.interp(tau_t[w], o_log, o_stamp) - lo
                 series["tau"] = tau_w
@@ -350,6 +358,7 @@ _ROWS: tuple[tuple[str, str, float], ...] = (
     ("control_rate_hz", "control rate [Hz]", 1.0),
     ("control_jitter_ms", "control period jitter [ms]", 1.0),
     ("control_max_period_ms", "control max period [ms]", 1.0),
+    ("control_send_jitter_ms", "control send jitter [ms]", 1.0),
     ("odom_rate_hz", "odom (physics) rate [Hz]", 1.0),
     ("odom_jitter_ms", "odom stamp jitter [ms]", 1.0),
     ("odom_receive_jitter_ms", "odom receive jitter [ms]", 1.0),

@@ -84,6 +84,7 @@ __all__ = [
     "read_joint_states",
     "read_odometry",
     "read_strings",
+    "read_times",
     "read_vector3_stamped",
     "recover_bag",
     "string_cdr",
@@ -1111,6 +1112,13 @@ def read_vector3_stamped(reader: BagReader, topic: str = "/controller/tracking_e
         np.array([_stamp_ns(d.header) for d in decoded], np.int64),
         vec,
     )
+
+
+def read_times(reader: BagReader, topic: str) -> tuple[np.ndarray, np.ndarray]:
+    """Log (receive) and publish (send) times (T,) [ns] of a topic's messages, in log-time order."""
+    reader.topic(topic)
+    msgs = list(reader.messages([topic]))
+    return np.array([m.log_time_ns for m in msgs], np.int64), np.array([m.publish_time_ns for m in msgs], np.int64)
 
 
 def read_strings(reader: BagReader, topic: str = "/controller/status") -> tuple[np.ndarray, list[str]]:

@@ -19,9 +19,12 @@ built with, and so what the analysis must find:
 * wheel j's torque is A_j sin(2 pi t + j), A_j = 0.5 + 0.1 j, clipped at the limit
   0.9 N m given in the bag's metadata -> peak 0.9 N m, and the saturation count is the
   number of samples with |A_j sin| >= 0.9, counted from the constructed arrays;
+* the status "tracking" is received 1.5 s late (a late recorder gets the latched message)
+  but was sent before the first odometry -> the window still starts at t = 0: 4 s long;
 * torque commands arrive (inside the window: from 3 ms, after the first odometry is
   received at 2 ms) with periods alternating 4.5 ms and 5.5 ms -> control rate
-  1 / 5 ms = 200 Hz, jitter (std of the period) 0.5 ms, max period 5.5 ms;
+  1 / 5 ms = 200 Hz, jitter (std of the period) 0.5 ms, max period 5.5 ms; they were
+  sent on an exact 5 ms grid -> send jitter 0;
 * odometry stamps are exactly 10 ms apart -> 100 Hz, jitter 0.
 """
 
@@ -115,12 +118,14 @@ def write_synthetic_bag(path: Path, run: dict[str, np.ndarray], *, custom: dict[
             if topic not in skip:
                 bag.add_topic(topic, msgtype, qos=[qos])
 
-        def put(topic: str, log_ns: int, data: bytes) -> None:
+        def put(topic: str, log_ns: int, data: bytes, sent_ns: int | None = None) -> None:
             if topic not in skip:
-                bag.write(topic, log_ns, data)
+                bag.write(topic, log_ns, data, publish_time_ns=sent_ns)
 
-        put("/controller/status", LOG0_NS - 50_000_000, string_cdr("idle"))
-        put("/controller/status", LOG0_NS - 1_000_000, string_cdr("tracking"))
+        # The latched status as a recorder that joined 1.5 s late receives it: logged late,
+        # sent before the first odometry.
+        put("/controller/status", LOG0_NS + 1_500_000_000, string_cdr("idle"), LOG0_NS - 50_000_000)
+        put("/controller/status", LOG0_NS + 1_500_000_001, string_cdr("tracking"), LOG0_NS - 1_000_000)
         for k in range(run["t"].size):
             stamp = STAMP0_NS + k * 10_000_000
             log = LOG0_NS + k * 10_000_000 + LATENCY_NS + (300_000 if k % 2 else 0)
@@ -135,7 +140,8 @@ def write_synthetic_bag(path: Path, run: dict[str, np.ndarray], *, custom: dict[
             swivel = _wrap(run["alpha"][k] - yaw)
             put("/joint_states", log + 3000, joint_state_cdr(stamp, names, [*swivel, *np.zeros(8)]))
         for tt, tau in zip(run["tau_t"], run["tau"], strict=True):
-            put("/wheel_torque_controller/commands", LOG0_NS + round(tt * 1e9), float64_array_cdr(tau))
+            sent = LOG0_NS + 3_000_000 + 5_000_000 * round((tt - 0.003) / 0.005)  # sent on a 5 ms grid
+            put("/wheel_torque_controller/commands", LOG0_NS + round(tt * 1e9), float64_array_cdr(tau), sent)
         put("/controller/status", LOG0_NS + 4_100_000_000, string_cdr("complete"))
 
 
@@ -171,6 +177,7 @@ def test_known_answers(synthetic: tuple[Path, dict[str, np.ndarray]]) -> None:
     assert m["control_rate_hz"] == pytest.approx(200.0, rel=1e-6)
     assert m["control_jitter_ms"] == pytest.approx(0.5, abs=1e-6)
     assert m["control_max_period_ms"] == pytest.approx(5.5, abs=1e-6)
+    assert m["control_send_jitter_ms"] == pytest.approx(0.0, abs=1e-6)  # sent on an exact grid
     assert m["odom_rate_hz"] == pytest.approx(100.0, rel=1e-9)
     assert m["odom_jitter_ms"] == pytest.approx(0.0, abs=1e-6)
     # Receive times alternate +0 / +0.3 ms on top of the 10 ms stamps: periods 10.3 and 9.7 ms.
