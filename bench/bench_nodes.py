@@ -160,14 +160,15 @@ class Monitor:
         from nav_msgs.msg import Path as PathMsg
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-        from std_msgs.msg import Float64MultiArray, String
+        from std_msgs.msg import String
 
         self.node = rclpy.create_node("bench_monitor", namespace=namespace)
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self._path_pub = self.node.create_publisher(PathMsg, "path", latched)
         self.node.create_subscription(DiagnosticArray, "diagnostics", self._on_diag, qos)
-        self.node.create_subscription(Float64MultiArray, "wheel_torque_controller/commands", self._on_cmd, qos)
+        self._qos = qos
+        self._cmd_sub: Any = None
         self.node.create_subscription(String, "controller/status", self._on_status, latched)
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.node)
@@ -177,6 +178,17 @@ class Monitor:
         self.cmd_source_ns: list[int] = []
         self.cmd_received_ns: list[int] = []
         self.cmd_callback_ns: list[int] = []
+
+    def watch_commands(self, on: bool) -> None:
+        """Subscribe to the torque commands (the real-time run) or not (a subscriber more costs the loop)."""
+        from std_msgs.msg import Float64MultiArray
+
+        if on and self._cmd_sub is None:
+            self._cmd_sub = self.node.create_subscription(
+                Float64MultiArray, "wheel_torque_controller/commands", self._on_cmd, self._qos)
+        elif not on and self._cmd_sub is not None:
+            self.node.destroy_subscription(self._cmd_sub)
+            self._cmd_sub = None
 
     def reset(self) -> None:
         self.status = ""
@@ -222,8 +234,16 @@ class Monitor:
         self.node.destroy_node()
 
 
+_MODULES = {"simulator": "asoc_ugv_sim.simulator_node", "controller": "asoc_ugv_control.controller_node"}
+VARIANT = "stock"  # set from --variant: see _node_variant.py
+
+
 def _node_argv(name: str, namespace: str, params: list[str]) -> list[str]:
-    argv = [str(BIN / name), "--ros-args", "--params-file", str(CONFIG), "-r", f"__ns:={namespace}"]
+    if VARIANT == "stock":
+        argv = [str(BIN / name)]
+    else:
+        argv = [sys.executable, str(SCRIPT.parent / "_node_variant.py"), VARIANT, _MODULES[name]]
+    argv += ["--ros-args", "--params-file", str(CONFIG), "-r", f"__ns:={namespace}"]
     for p in params:
         argv += ["-p", p]
     return argv
@@ -252,6 +272,7 @@ def _wait_tracking(monitor: Monitor, procs: Procs, timeout: float) -> None:
 
 def run_wall(monitor: Monitor, env: dict[str, str], namespace: str, log_dir: Path, duration: float) -> dict[str, Any]:
     monitor.reset()
+    monitor.watch_commands(True)
     with Procs(log_dir / "wall", env) as procs:
         sim = procs.start("simulator", _node_argv("simulator", namespace, ["time_mode:=wall", "physics_rate:=1000.0"]))
         ctl = procs.start("controller", _node_argv("controller", namespace, [f"control_rate:={CONTROL_RATE}"]))
@@ -264,6 +285,7 @@ def run_wall(monitor: Monitor, env: dict[str, str], namespace: str, log_dir: Pat
         monitor.recording = True
         monitor.spin_for(duration, lambda: bool(procs.dead()))
         monitor.recording = False
+        monitor.watch_commands(False)
         t1 = time.monotonic()
         out = cpu.stop()
         out["status_at_end"] = monitor.status
@@ -550,6 +572,10 @@ def run_lockstep(monitor: Monitor, env: dict[str, str], namespace: str, log_dir:
     if len(sim_t) >= 2:
         out["speed"] = (sim_t[-1][1] - sim_t[0][1]) / (sim_t[-1][0] - sim_t[0][0])
         out["sim_seconds"] = sim_t[-1][1] - sim_t[0][1]
+        periods_per_s = out["speed"] / LOCKSTEP_PERIOD
+        # CPU per control period [us]: less sensitive than the speed to other work on the machine
+        out["cpu_us_per_period_simulator"] = 1e4 * out["cpu_simulator_pct"] / periods_per_s
+        out["cpu_us_per_period_controller"] = 1e4 * out["cpu_controller_pct"] / periods_per_s
     ctl_d = monitor.diag.get("controller", [])
     out["compute_mean_ms"] = float(np.mean([v for _, v in _diag_series(ctl_d, t0, t1 + 0.5, "compute_time_mean_ms")] or [np.nan]))
     return out
@@ -562,9 +588,42 @@ def print_lockstep(r: dict[str, Any]) -> None:
         print(f"simulated {r['sim_seconds']:.1f} s in {r['wall_s']:.1f} s: {r['speed']:.2f} x real time at 200 Hz control "
               f"(target >= 5x): {'met' if r['speed'] >= 5.0 else 'NOT met'}; "
               f"{r['speed'] * CONTROL_RATE:.0f} control periods per second")
+        print(f"CPU per control period: simulator {r['cpu_us_per_period_simulator']:.0f} us, controller "
+              f"{r['cpu_us_per_period_controller']:.0f} us (a period at 5x real time is 1000 us of wall time)")
     print(f"CPU: simulator {r['cpu_simulator_pct']:.1f} %, controller {r['cpu_controller_pct']:.1f} %, monitor "
           f"{r['cpu_monitor_pct']:.1f} % (machine busy {r['cpu_machine_pct']:.0f} % of {100 * r['cores']} %); "
           f"controller compute() mean {r['compute_mean_ms'] * 1e3:.1f} us; status at the end: {r['status_at_end']}")
+    print()
+
+
+# -- comparison of variants ----------------------------------------------------------------------
+
+
+def print_summary(summary: dict[tuple[str, str], list[dict[str, Any]]], variants: list[str]) -> None:
+    """Medians over the rounds, per variant (each figure from runs interleaved in time)."""
+    med = lambda xs: float(np.median(xs)) if xs else float("nan")  # noqa: E731
+    print("## summary over rounds (medians; the runs of the variants alternated in time)")
+    for variant in variants:
+        parts = []
+        lat = [r for r in summary.get(("latency", variant), []) if "error" not in r["controller"] and "error" not in r["floor"]]
+        if lat:
+            parts.append(f"latency controller p50 {med([r['controller']['latency']['p50'] for r in lat]):.0f} us, "
+                         f"p99 {med([r['controller']['latency']['p99'] for r in lat]):.0f} us; floor p50 "
+                         f"{med([r['floor']['latency']['p50'] for r in lat]):.0f} us, p99 "
+                         f"{med([r['floor']['latency']['p99'] for r in lat]):.0f} us; controller CPU "
+                         f"{med([r['controller']['cpu_controller_pct'] for r in lat]):.1f} %")
+        lock = [r for r in summary.get(("lockstep", variant), []) if "speed" in r]
+        if lock:
+            parts.append(f"lock-step {med([r['speed'] for r in lock]):.2f} x real time, CPU per period: simulator "
+                         f"{med([r['cpu_us_per_period_simulator'] for r in lock]):.0f} us, controller "
+                         f"{med([r['cpu_us_per_period_controller'] for r in lock]):.0f} us "
+                         "(runs: " + ", ".join(f"{r['speed']:.2f}" for r in lock) + ")")
+        wall = [r for r in summary.get(("wall", variant), []) if "physics_rate_hz" in r]
+        if wall:
+            parts.append(f"real time: late steps {med([100.0 * r['late_steps_in_window'] / r['steps_in_window'] for r in wall]):.2f} %, "
+                         f"command interval p99 {med([r['cmd_publish_interval']['p99'] for r in wall]):.0f} us, "
+                         f"compute max {med([r['compute_max_ms'] for r in wall]) * 1e3:.0f} us")
+        print(f"{variant:18s} " + "; ".join(parts))
     print()
 
 
@@ -580,6 +639,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--only", choices=("compute", "wall", "latency", "lockstep"), action="append",
                    help="run only these parts (repeatable; default all)")
     p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: from the process id)")
+    p.add_argument("--variant", action="append", default=None,
+                   help="what-if runtime variant of the nodes: stock, gc_freeze, events, or a comma-joined mix "
+                        "(bench/_node_variant.py); repeat to compare variants in one run, alternating "
+                        "(default: stock, the console scripts as installed)")
+    p.add_argument("--rounds", type=int, default=1, help="with several variants: rounds of alternation (default 1)")
     p.add_argument("--role", choices=("orchestrator", "probe"), default="orchestrator", help=argparse.SUPPRESS)
     p.add_argument("--namespace", default="", help=argparse.SUPPRESS)
     p.add_argument("--peer-pid", type=int, default=0, help=argparse.SUPPRESS)
@@ -588,6 +652,9 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.role == "probe":
         return run_probe(args)
+    global VARIANT  # noqa: PLW0603  (the variant of the run in progress)
+    variants = args.variant or ["stock"]
+    VARIANT = variants[0]
     wall_s = args.wall_duration or (10.0 if args.quick else 60.0)
     lat_s = args.latency_duration or (5.0 if args.quick else 10.0)
     lock_s = args.lockstep_duration or (5.0 if args.quick else 15.0)
@@ -599,7 +666,10 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.pop("ROS_LOCALHOST_ONLY", None)
     print_header("bench_nodes: simulator and controller nodes at work", modules=("numpy", "numba", "psutil", "rclpy"),
                  extra=[f"ros     : RMW {env['RMW_IMPLEMENTATION']}, ROS_DOMAIN_ID {domain_id}, namespace {namespace}, "
-                        f"params {CONFIG.relative_to(CONFIG.parents[1])}"])
+                        f"params {CONFIG.relative_to(CONFIG.parents[1])}",
+                        f"nodes   : variant(s) {', '.join(variants)}" + ("" if variants == ["stock"] else
+                                                                         " (bench/_node_variant.py)")
+                        + (f", {args.rounds} rounds alternating" if len(variants) > 1 or args.rounds > 1 else "")])
     t_start = time.monotonic()
     if "compute" in parts:
         bench_compute(5)
@@ -612,20 +682,34 @@ def main(argv: list[str] | None = None) -> int:
         try:
             with tempfile.TemporaryDirectory(prefix="bench_nodes_") as tmp:
                 log_dir = Path(tmp)
+                several = len(variants) > 1 or args.rounds > 1
+                summary: dict[tuple[str, str], list[dict[str, Any]]] = {}
                 for part in ("wall", "latency", "lockstep"):
                     if part not in parts:
                         continue
-                    try:
-                        if part == "wall":
-                            print_wall(run_wall(monitor, env, namespace, log_dir, wall_s), wall_s)
-                        elif part == "latency":
-                            print_latency(run_latency(env, namespace, log_dir, lat_s, domain_id))
-                        else:
-                            print_lockstep(run_lockstep(monitor, env, namespace, log_dir, lock_s))
-                    except BenchFailure as exc:
-                        print(f"## {part}: FAILED: {exc}\n")
-                        code = 1
-                    sys.stdout.flush()
+                    for rnd in range(args.rounds):
+                        for variant in variants:
+                            VARIANT = variant
+                            run_dir = log_dir / f"{part}_{variant}_{rnd}"
+                            if several:
+                                print(f"[variant {variant}, round {rnd + 1} of {args.rounds}]")
+                            try:
+                                if part == "wall":
+                                    r = run_wall(monitor, env, namespace, run_dir, wall_s)
+                                    print_wall(r, wall_s)
+                                elif part == "latency":
+                                    r = run_latency(env, namespace, run_dir, lat_s, domain_id)
+                                    print_latency(r)
+                                else:
+                                    r = run_lockstep(monitor, env, namespace, run_dir, lock_s)
+                                    print_lockstep(r)
+                                summary.setdefault((part, variant), []).append(r)
+                            except BenchFailure as exc:
+                                print(f"## {part}: FAILED: {exc}\n")
+                                code = 1
+                            sys.stdout.flush()
+                if several:
+                    print_summary(summary, variants)
         finally:
             monitor.close()
             rclpy.try_shutdown()
