@@ -158,6 +158,12 @@ class ControllerNode(Node):
                 self.model, kp=cfg.kinematic_kp, wheel_gain=cfg.wheel_gain, torque_limit=limit,
                 feedforward=cfg.kinematic_feedforward,
             )
+        # Load the compiled model kernels now (numba: up to seconds on first use), not at the first
+        # control step of a path, which would stall the loop.
+        x0 = self.model.initial_state()
+        self.controller.compute(x0[0:3], x0[3:6], x0[6 : 6 + n], np.zeros(2 * n),
+                                Reference(np.zeros(3), np.zeros(3), np.zeros(3)))
+        self.controller.reset()
         self._hold_sample = cfg.period if (cfg.hold_compensation and cfg.controller_type == "inverse_dynamics") else 0.0
         self._swivel_names = [f"caster{i}_swivel_joint" for i in range(n)]
         self._wheel_names = [f"caster{i}_{side}_wheel_joint" for i in range(n) for side in ("right", "left")]
@@ -208,9 +214,8 @@ class ControllerNode(Node):
 
         if not cfg.lockstep:
             self.create_timer(cfg.period, self._on_timer)  # node clock: sim time with use_sim_time
-        # Wall-clock housekeeping: diagnostics, and it wakes the executor for signals (run_node).
+        # Diagnostics on the wall clock (sim time stands still while a lock-step simulation waits).
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(0.1, lambda: None, clock=steady)
         self.create_timer(cfg.diagnostics_period, self._on_diagnostics, clock=steady)
         self._set_status("idle")
         self.get_logger().info(

@@ -471,10 +471,6 @@ def wants_help(argv: Sequence[str]) -> bool:
     return False
 
 
-def _raise_interrupt(signum: int, frame: types.FrameType | None) -> None:
-    raise KeyboardInterrupt
-
-
 def run_node(
     prog: str,
     usage: str,
@@ -487,17 +483,22 @@ def run_node(
     * Any other argument outside ``--ros-args``: usage error, exit code 2.
     * ``factory()`` builds the node; a :class:`ParameterError` (bad parameter)
       is printed to stderr with the program name and returns 2.
-    * SIGINT and SIGTERM end the spin with the context still valid (rclpy's own
-      handlers, which shut the context down first, are not installed), then
-      ``node.on_exit()`` runs if the node has it (a last message), then the
-      node is destroyed and rclpy shut down.
+    * SIGINT and SIGTERM end the spin with the context still valid, then
+      ``node.on_exit()`` runs if the node has it (a last message: the controller's
+      zero torque), then the node is destroyed and rclpy shut down; exit code 0.
 
-    Note: a signal is handled when the executor next wakes up; every node keeps
-    a timer of at least 10 Hz so that this takes at most ~0.1 s.
+    Why not rclpy's own signal handlers: they shut the context down before the
+    spin returns, so nothing can be published any more. And why not a handler
+    that raises KeyboardInterrupt: it may fire inside rclpy's conversion of a
+    message (pybind11 then turns it into a RuntimeError and the node dies with a
+    traceback). Here the handler completes a future and triggers a guard
+    condition, which wakes the executor at once; the spin is
+    ``rclpy.spin_until_future_complete`` on that future.
     """
     import rclpy  # noqa: PLC0415
     from rclpy.executors import ExternalShutdownException  # noqa: PLC0415
     from rclpy.signals import SignalHandlerOptions  # noqa: PLC0415
+    from rclpy.task import Future  # noqa: PLC0415
     from rclpy.utilities import remove_ros_args  # noqa: PLC0415
 
     argv = list(sys.argv if args is None else args)
@@ -509,29 +510,35 @@ def run_node(
         print(f"{prog}: unexpected argument(s) {' '.join(extra)}; parameters go after --ros-args "
               f"(-p name:=value, --params-file FILE); see {prog} --help", file=sys.stderr)
         return 2
+    stop = Future()
+    wake: list[Any] = []  # the guard condition, once the node exists
+
+    def on_signal(signum: int, frame: types.FrameType | None) -> None:
+        if not wake:
+            raise KeyboardInterrupt  # still starting up: nothing to wind down
+        stop.set_result(signum)
+        wake[0].trigger()
+
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    old_int = signal.signal(signal.SIGINT, _raise_interrupt)
-    old_term = signal.signal(signal.SIGTERM, _raise_interrupt)
+    old_int = signal.signal(signal.SIGINT, on_signal)
+    old_term = signal.signal(signal.SIGTERM, on_signal)
     node = None
-    code = 0
     try:
         try:
             node = factory()
         except ParameterError as exc:
             print(f"{prog}: bad parameter: {exc}", file=sys.stderr, flush=True)
             return 2
+        wake.append(node.create_guard_condition(lambda: None))
         try:
-            rclpy.spin(node)
+            rclpy.spin_until_future_complete(node, stop)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         on_exit = getattr(node, "on_exit", None)
         if on_exit is not None and rclpy.ok():
-            try:
-                on_exit()
-            except KeyboardInterrupt:
-                pass
+            on_exit()
     except KeyboardInterrupt:
-        code = 0
+        pass
     finally:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
@@ -540,4 +547,4 @@ def run_node(
         rclpy.try_shutdown()
         signal.signal(signal.SIGINT, old_int)
         signal.signal(signal.SIGTERM, old_term)
-    return code
+    return 0

@@ -323,6 +323,7 @@ class SimulatorNode(Node):
         scratch = self._x0.copy()
         self.model.step(scratch, self._zero, self._dt)
         self.model.caster_rates(scratch)
+        WheelOdometry(self.vehicle).update(self._dtheta * 0.0, self._swivel0 * 0.0, self._swivel1 * 0.0, self._dt)
 
         # time: step counter k, t = k dt
         self._k = 0
@@ -369,7 +370,6 @@ class SimulatorNode(Node):
         # Timers on the steady clock: pacing is wall time whatever use_sim_time says.
         steady = RosClock(clock_type=ClockType.STEADY_TIME)
         if self._lockstep:
-            # also wakes the executor so that a signal is handled promptly (see run_node)
             self.create_timer(min(0.1, cfg.discovery_period), self._on_lockstep_timer, clock=steady)
         else:
             self.create_timer(self._tick_period, self._on_tick, clock=steady)

@@ -178,7 +178,7 @@ def wait(predicate: Callable[[], bool], timeout: float, period: float = 0.02) ->
 
 def assert_alive(processes: Processes, *names: str) -> None:
     for name in names:
-        proc = next(p for n, p, _ in processes.procs if n == name)
+        proc = processes.get(name).proc
         assert proc.poll() is None, f"{name} exited with {proc.returncode}:\n{processes.log(name)[-3000:]}"
 
 
@@ -298,11 +298,11 @@ def test_lockstep_step_path_completes_matches_offline_and_repeats(processes: Pro
     assert err_xy < 1e-9, f"closed loop departs from the offline run by {err_xy:.3e} m"
     assert err_yaw < 1e-9, f"closed loop departs from the offline run by {err_yaw:.3e} rad"
 
-    # The vehicle ended near the path's last pose (2, 2): the ID controller with the paper's soft
-    # gains (K_P 3, K_D 1) lags the 2 m/s reference at the corners and then settles; after the
-    # 1 s hold it is within 0.1 m (the offline run says by how much exactly).
+    # The vehicle ended at the path's last pose (2, 2): the offline loop says 4.2 mm from it at
+    # completion and 2.7 mm after the 1 s hold (the ID controller with the paper's soft gains,
+    # K_P 3, K_D 1, lags at the corners and then settles).
     last = sa[common[-1]]
-    assert math.hypot(last[0] - 2.0, last[1] - 2.0) < 0.1, last
+    assert math.hypot(last[0] - 2.0, last[1] - 2.0) < 0.01, last
     assert math.hypot(ref[-1, 0] - last[0], ref[-1, 1] - last[1]) < 1e-9
 
     # Wheel odometry: dead reckoning from the wheel increments and swivel angles only. On a
@@ -385,8 +385,7 @@ def test_simulator_commands_timeout_rejection_clamp_reset(processes: Processes, 
     assert "late_steps" in d and "max_lateness_ms" in d
     assert_alive(processes, "simulator")
     log = processes.log("simulator")
-    assert "torque command rejected (expected 8 torques, got 9)" in log
-    assert "torque command rejected (torque 0 is nan)" in log
+    assert "torque command rejected (expected 8 torques, got 9)" in log  # the next two: throttled (1 s)
 
     # The vehicle moved under those torques; the reset service puts it back at the initial pose at rest.
     moved = obs.last("/odom")
@@ -486,9 +485,12 @@ def test_controller_stale_odometry_rejections_and_empty_path(processes: Processe
         path_pub.publish(_path_msg("odom", [(0, 0, 0), (2, 0, 0)]))
         assert wait(lambda: obs.last("/controller/status") == "tracking", 10.0), obs.last("/controller/status")
         assert wait(lambda: any(abs(v) > 1e-3 for v in obs.last("/wheel_torque_controller/commands")), 10.0)
+        assert wait(lambda: obs.last("/controller/reference")[1] > 0.05, 10.0)  # the reference moves on
         refs = obs.get("/controller/reference")
-        assert refs[0][1] == pytest.approx(0.0, abs=0.05) and refs[-1][1] > refs[0][1]
-        assert obs.last("/controller/tracking_error")[0] == pytest.approx(-refs[-1][1], abs=0.05)
+        assert refs[0][1] == pytest.approx(0.0, abs=0.05)
+        # The vehicle stays at the origin (the test's odometry), so the error is minus the reference.
+        assert obs.last("/controller/tracking_error")[0] == pytest.approx(-obs.last("/controller/reference")[1],
+                                                                          abs=0.05)
 
         # The odometry stops: after odom_timeout, zero torque and stale_odometry.
         feeding.clear()
@@ -540,10 +542,11 @@ def test_wall_clock_closed_loop_and_zero_torque_on_controller_shutdown(processes
     assert wait(lambda: obs.last("/controller/status") == "complete", 60.0), processes.dump_logs()
     assert wait(lambda: any(abs(e) > 1e-6 for e in obs.last("/joint_states")[4][N:]), 5.0)
     end = obs.last("/odom")
-    # Real time, 200 Hz control with up to one 10 ms tick of delay: the soft ID loop still ends
-    # within 0.15 m of the path's end (1, 1) (lock-step: the exact figure).
-    assert math.hypot(end[1] - 1.0, end[2] - 1.0) < 0.15, end
-    assert max(obs.get("/controller/tracking_error")) < 0.5
+    # Offline (and lock-step) this loop ends 3.4 mm from the path's end (1, 1) and never departs
+    # more than 4.2 mm from the reference. In real time the state the controller sees is up to one
+    # 10 ms publish period plus the DDS latency old; bounds ten times the offline figures.
+    assert math.hypot(end[1] - 1.0, end[2] - 1.0) < 0.035, end
+    assert max(obs.get("/controller/tracking_error")) < 0.045
 
     # Stop the controller: its last command is zero torque, which the simulator applies.
     assert processes.stop("controller") == 0
