@@ -275,7 +275,7 @@ class CommandGate:
         if not np.isfinite(values).all():
             self.rejected_nonfinite += 1
             bad = int(np.argmax(~np.isfinite(values)))
-            return f"torque {bad} is {values[bad]!r}"
+            return f"torque {bad} is {float(values[bad])!r}"
         over = int(np.count_nonzero(np.abs(values) > self.limit))
         self.last_clamped = over > 0
         if over:

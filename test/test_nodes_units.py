@@ -1,0 +1,310 @@
+"""The nodes' pieces without processes: wheel odometry, conversions, parameter declaration, command
+checks, send_path's file reading and timing, and the two nodes composed in one executor.
+
+rclpy is used in-process on a context of each test's own (never the default one).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import rclpy
+from conftest import CONFIG
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry
+from nav_msgs.msg import Path as PathMsg
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
+
+from asoc_ugv_control.controller_node import ControllerConfig, ControllerNode
+from asoc_ugv_control.send_path import PathFileError, load_poses, main as send_path_main, timed_stamps
+from asoc_ugv_sim.model import AsocModel, wrap_angle
+from asoc_ugv_sim.params import ParameterError, VehicleParams, load_params_section
+from asoc_ugv_sim.ros_params import (
+    PathConversionError,
+    declare_config,
+    declare_vehicle_params,
+    path_to_poses,
+    poses_to_path,
+    quaternion_to_yaw,
+    yaw_to_quaternion,
+)
+from asoc_ugv_sim.simulator_node import CommandGate, SimulatorConfig, SimulatorNode, WheelOdometry
+
+TABLE2 = VehicleParams.table2()
+# n != 4, unequal mounting radii, L_S / (2 L_O) != 1 (Table II has exactly 1: MODEL_NOTES note 7)
+THREE = VehicleParams(
+    chassis_mass=5.0, chassis_inertia=0.3, caster_mass=2.0, caster_inertia=0.05, caster_com_offset=0.03,
+    wheel_split=0.2, caster_offset=0.13, wheel_radius=0.06, wheel_inertia=0.001, gear_ratio=2.0,
+    caster_mount_radius=(0.4, 0.3, 0.5), caster_mount_angle=(0.1, 2.2, 4.0),
+)
+
+
+@pytest.fixture
+def context() -> Any:
+    ctx = Context()
+    rclpy.init(context=ctx)
+    yield ctx
+    rclpy.try_shutdown(context=ctx)
+
+
+def vehicle_overrides(extra: dict[str, Any] | None = None) -> list[Parameter]:
+    vehicle = load_params_section(CONFIG)["vehicle"]
+    out = [Parameter(f"vehicle.{k}", value=v) for k, v in vehicle.items()]
+    return out + [Parameter(k, value=v) for k, v in (extra or {}).items()]
+
+
+# -- wheel odometry ------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("params", [TABLE2, THREE], ids=["table2", "three_casters"])
+def test_wheel_jacobian_is_the_models_kinematics(params: VehicleParams) -> None:
+    # omega = A G Xdot (eq. (5)); in the body frame the map depends on the swivel angles only.
+    # The model computes the wheel speeds its own way (kernels); on random states both must agree.
+    model = AsocModel(params)
+    odo = WheelOdometry(params)
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        phi = rng.uniform(-math.pi, math.pi)
+        x = model.initial_state(pose=(rng.normal(), rng.normal(), phi), velocity=rng.normal(size=3),
+                                caster_headings=rng.uniform(-math.pi, math.pi, params.n_casters))
+        _, omega = model.caster_rates(x)
+        c, s = math.cos(phi), math.sin(phi)
+        v_body = np.array((c * x[3] + s * x[4], -s * x[3] + c * x[4], x[5]))
+        swivel = x[6 : 6 + params.n_casters] - phi
+        np.testing.assert_allclose(odo.jacobian(swivel) @ v_body, omega, rtol=0, atol=1e-12)
+        # and least squares gives the body velocity back exactly (A G has full column rank)
+        np.testing.assert_allclose(odo.body_velocity(omega, swivel), v_body, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("params", [TABLE2, THREE], ids=["table2", "three_casters"])
+def test_dead_reckoning_follows_ground_truth(params: VehicleParams) -> None:
+    # Drive the plant with changing torques for 3 s at 1 kHz, feeding the odometry what the
+    # simulator feeds it (wheel angle increments, swivel angles before and after each step).
+    # The velocity estimate is exact (no slip); the pose error is the midpoint rule's, O(dt^2)
+    # per step with speeds ~1 m/s and swivel rates of several rad/s: well below 0.1 mm in 3 s.
+    model = AsocModel(params)
+    n = params.n_casters
+    odo = WheelOdometry(params)
+    x = model.initial_state(pose=(0.5, -0.2, 0.3), caster_headings=0.3 + 0.4)
+    odo.reset(x[0:3])
+    rng = np.random.default_rng(3)
+    dt = 1e-3
+    for k in range(3000):
+        if k % 250 == 0:
+            tau = rng.normal(scale=0.8, size=2 * n)
+        prev = x.copy()
+        model.step(x, tau, dt)
+        odo.update(x[6 + n :] - prev[6 + n :], prev[6 : 6 + n] - prev[2], x[6 : 6 + n] - x[2], dt)
+    speed = math.hypot(x[3], x[4])
+    assert speed > 0.2  # it did move
+    assert math.hypot(odo.pose[0] - x[0], odo.pose[1] - x[1]) < 1e-4
+    assert abs(float(wrap_angle(odo.pose[2] - x[2]))) < 1e-4
+    # The velocity estimate is the mean over the last step (from the wheel increments): it lies
+    # between the body velocities at the step's two ends, here to within 1e-4 of their mean.
+
+    def body(state: np.ndarray) -> np.ndarray:
+        c, s = math.cos(state[2]), math.sin(state[2])
+        return np.array((c * state[3] + s * state[4], -s * state[3] + c * state[4], state[5]))
+
+    np.testing.assert_allclose(odo.velocity, 0.5 * (body(prev) + body(x)), atol=1e-4)
+
+
+# -- conversions ---------------------------------------------------------------------------------
+
+
+def test_yaw_quaternion_round_trip_and_normalisation() -> None:
+    for yaw in np.linspace(-math.pi + 1e-9, math.pi, 41):
+        q = yaw_to_quaternion(float(yaw))
+        assert math.isclose(sum(v * v for v in q), 1.0)
+        assert quaternion_to_yaw(*q) == pytest.approx(yaw, abs=1e-12)
+        # a non-normalised quaternion describes the same rotation
+        assert quaternion_to_yaw(*(3.7 * v for v in q)) == pytest.approx(yaw, abs=1e-12)
+    # yaw about z from a general quaternion: 90 deg about z, then (tiny) tilt
+    assert quaternion_to_yaw(0.0, 0.0, math.sin(math.pi / 4), math.cos(math.pi / 4)) == pytest.approx(math.pi / 2)
+    with pytest.raises(ValueError, match="zero norm"):
+        quaternion_to_yaw(0.0, 0.0, 0.0, 0.0)
+    with pytest.raises(ValueError, match="not finite"):
+        quaternion_to_yaw(0.0, 0.0, float("nan"), 1.0)
+
+
+def test_path_round_trip_unwraps_and_names_bad_poses() -> None:
+    poses = np.array([(0.0, 0.0, 3.0), (1.0, 0.0, -3.0), (1.0, 1.0, 0.5)])  # 3 -> -3 crosses pi
+    stamps = np.array([0.0, 0.25, 0.75])
+    msg = poses_to_path(poses, stamps, "odom", 5_000_000_123, PathMsg, PoseStamped)
+    assert msg.header.frame_id == "odom" and all(p.header.frame_id == "odom" for p in msg.poses)
+    back, st = path_to_poses(msg)
+    np.testing.assert_allclose(st, stamps, atol=1e-9)
+    np.testing.assert_allclose(back[:, :2], poses[:, :2])
+    # unwrapped: -3 becomes -3 + 2 pi = 3.283 (the short way from 3); 0.5 is 2.78 rad from that,
+    # less than pi, so it stays
+    np.testing.assert_allclose(back[:, 2], [3.0, 2 * math.pi - 3.0, 0.5], atol=1e-12)
+    untimed = poses_to_path(poses, None, "odom", 7, PathMsg, PoseStamped)
+    assert np.all(path_to_poses(untimed)[1] == 0.0)  # all equal stamps: untimed for Trajectory
+
+    bad = poses_to_path(poses, None, "odom", 0, PathMsg, PoseStamped)
+    bad.poses[2].pose.orientation.z = 0.0
+    bad.poses[2].pose.orientation.w = 0.0
+    with pytest.raises(PathConversionError, match="pose 2: quaternion .* zero norm"):
+        path_to_poses(bad)
+    bad = poses_to_path(poses, None, "odom", 0, PathMsg, PoseStamped)
+    bad.poses[1].pose.position.y = float("inf")
+    with pytest.raises(PathConversionError, match="pose 1: position"):
+        path_to_poses(bad)
+    empty = PathMsg()
+    assert path_to_poses(empty)[0].shape == (0, 3)
+
+
+def test_command_gate() -> None:
+    gate = CommandGate(4, limit=2.0)
+    assert gate.check([1.0, -1.0, 0.5, 0.0]) is None
+    np.testing.assert_array_equal(gate.tau, [1.0, -1.0, 0.5, 0.0])
+    assert gate.check([1.0, 2.0, 3.0]) == "expected 4 torques, got 3"
+    assert gate.check([1.0, float("nan"), 0.0, 0.0]) == "torque 1 is nan"
+    np.testing.assert_array_equal(gate.tau, [1.0, -1.0, 0.5, 0.0])  # rejected: the last good one stays
+    assert gate.check([5.0, -1e300, 2.0, -2.0]) is None  # +-2 exactly is not clamped
+    np.testing.assert_array_equal(gate.tau, [2.0, -2.0, 2.0, -2.0])
+    assert (gate.accepted, gate.rejected_length, gate.rejected_nonfinite, gate.clamped_values) == (2, 1, 1, 2)
+
+
+# -- parameters ----------------------------------------------------------------------------------
+
+
+def test_declare_config_reads_validates_and_describes(context: Context) -> None:
+    node = rclpy.create_node("p1", context=context, parameter_overrides=vehicle_overrides(
+        {"physics_rate": 2000, "time_mode": "lockstep", "lockstep_period": 0.01}))
+    try:
+        cfg = declare_config(node, SimulatorConfig)
+        vehicle = declare_vehicle_params(node)
+        assert cfg.physics_rate == 2000.0 and isinstance(cfg.physics_rate, float)  # an integer is accepted
+        assert cfg.substeps == 20
+        assert vehicle == TABLE2  # config/asoc_ugv.yaml holds Table II
+        d = node.describe_parameter("command_timeout")
+        assert "[s]" in d.description and d.read_only
+        assert d.floating_point_range[0].from_value == 0.001
+        assert node.describe_parameter("vehicle.wheel_radius").description.endswith("[m]")
+    finally:
+        node.destroy_node()
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        ({"physics_rate": 5.0}, r"^physics_rate: must be >= 10, got 5.0 \(RK4 integration rate \[Hz\]\)"),
+        ({"physics_rate": "fast"}, r"^physics_rate: must be a floating-point number"),
+        ({"time_mode": "turbo"}, r"^time_mode: must be one of wall, sim, lockstep"),
+        ({"torque_limit": 0.0}, r"^torque_limit: must be > 0"),
+        ({"initial_yaw": 4.0}, r"^initial_yaw: must be <= 3.14159"),
+        ({"physics_rate": 500.0}, r"^lockstep_period: must be a whole number of physics steps"),
+        ({"publish_rate": 900.0, "physics_rate": 800.0, "lockstep_period": 0.005},
+         r"^publish_rate/clock_rate: must not exceed physics_rate"),
+    ],
+)
+def test_bad_simulator_parameters_name_themselves(context: Context, overrides: dict[str, Any], message: str) -> None:
+    node = rclpy.create_node("p2", context=context, parameter_overrides=vehicle_overrides(overrides))
+    try:
+        with pytest.raises(ParameterError, match=message):
+            declare_config(node, SimulatorConfig)
+    finally:
+        node.destroy_node()
+
+
+def test_vehicle_parameters_required_and_checked(context: Context) -> None:
+    node = rclpy.create_node("p3", context=context)
+    try:
+        with pytest.raises(ParameterError, match=r"^vehicle.chassis_mass: not set .*--params-file"):
+            declare_vehicle_params(node)
+    finally:
+        node.destroy_node()
+    over = [p for p in vehicle_overrides() if p.name != "vehicle.caster_mount_angle"]
+    over.append(Parameter("vehicle.caster_mount_angle", value=[0.0, 1.0, 2.0]))
+    node = rclpy.create_node("p4", context=context, parameter_overrides=over)
+    try:
+        with pytest.raises(ParameterError, match="caster_mount_angle: must have one entry per caster"):
+            declare_vehicle_params(node)
+    finally:
+        node.destroy_node()
+
+
+def test_controller_config_defaults_are_the_papers() -> None:
+    cfg = ControllerConfig()
+    assert (cfg.kp, cfg.kd, cfg.control_rate) == (3.0, 1.0, 200.0)  # Table II gains, 200 Hz
+    assert cfg.period == 0.005 == SimulatorConfig().lockstep_period  # lock-step pairs by default
+
+
+# -- send_path -----------------------------------------------------------------------------------
+
+
+def test_timed_stamps_from_arc_length() -> None:
+    poses = np.array([(0, 0, 0), (3, 0, 0), (3, 4, 0), (3, 4, 0), (3, 4, 1.5)], dtype=float)
+    t = timed_stamps(poses, speed=2.0, yaw_rate=0.5)
+    # 3 m / 2 m/s = 1.5 s, then 4 m -> 2 s, a repeated pose 1 ms (keeps the stamps strictly
+    # increasing), a 1.5 rad turn on the spot at 0.5 rad/s -> 3 s
+    np.testing.assert_allclose(t, [0.0, 1.5, 3.5, 3.501, 6.501])
+    assert np.all(np.diff(t) > 0)
+
+
+def test_load_poses_csv_and_yaml(tmp_path: Path) -> None:
+    csv_file = tmp_path / "p.csv"
+    csv_file.write_text("# a path\nx,y,yaw,t\n0,0,0,10\n1,0,0.5,11\n1,1,1.0,12.5\n")
+    poses, stamps = load_poses(csv_file)
+    np.testing.assert_allclose(poses, [(0, 0, 0), (1, 0, 0.5), (1, 1, 1.0)])
+    np.testing.assert_allclose(stamps, [0.0, 1.0, 2.5])  # relative to the first
+    yml = tmp_path / "p.yaml"
+    yml.write_text("poses:\n  - {x: 0, y: 0, yaw: 0}\n  - {x: 2, y: 0}\n  - [2, 2, 1.57]\n")
+    poses, stamps = load_poses(yml)
+    np.testing.assert_allclose(poses, [(0, 0, 0), (2, 0, 0), (2, 2, 1.57)])
+    assert stamps is None
+    bad = tmp_path / "bad.csv"
+    bad.write_text("0,0,0\n1,zero,0\n")
+    with pytest.raises(PathFileError, match="pose 1: 'zero' is not a number"):
+        load_poses(bad)
+    bad.write_text("0,0,0,1\n1,0,0,1\n")
+    with pytest.raises(PathFileError, match="pose 1: t must be strictly increasing"):
+        load_poses(bad)
+    assert send_path_main(["send_path", "--file", str(bad)]) == 2
+    assert send_path_main(["send_path", "step", "--speed", "-1"]) == 2
+
+
+# -- composition: both nodes in one executor -----------------------------------------------------
+
+
+def test_simulator_and_controller_compose_in_one_process(context: Context) -> None:
+    # The nodes are plain Node subclasses taking Node's keyword arguments, so they can share one
+    # executor (a component container, a test). Lock-step: the run is as fast as one process goes.
+    sim = SimulatorNode(context=context, parameter_overrides=vehicle_overrides(
+        {"time_mode": "lockstep", "log_period": 0.0}))
+    ctl = ControllerNode(context=context, parameter_overrides=vehicle_overrides(
+        {"lockstep": True, "corner": "blend", "max_accel": 4.0}))
+    probe = rclpy.create_node("probe", context=context)
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    status: list[str] = []
+    odom: list[Odometry] = []
+    probe.create_subscription(String, "/controller/status", lambda m: status.append(m.data), latched)
+    probe.create_subscription(Odometry, "/odom", odom.append, 10)
+    path_pub = probe.create_publisher(PathMsg, "/path", latched)
+    executor = SingleThreadedExecutor(context=context)
+    for node in (sim, ctl, probe):
+        executor.add_node(node)
+    try:
+        path_pub.publish(poses_to_path(np.array([(0, 0, 0), (1, 0, 0)], float), None, "odom", 0, PathMsg, PoseStamped))
+        deadline = time.monotonic() + 60.0
+        while (not status or status[-1] != "complete") and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.1)
+        assert status and status[-1] == "complete", status
+        # 1 m at the nominal 1 m/s with 4 m/s^2 ramps: 1.25 s of simulated time
+        assert sim.sim_time == pytest.approx(1.25, abs=0.05)
+        p = odom[-1].pose.pose.position
+        assert math.hypot(p.x - 1.0, p.y) < 0.01
+    finally:
+        executor.shutdown(timeout_sec=1.0)
+        for node in (sim, ctl, probe):
+            node.destroy_node()
