@@ -1,0 +1,229 @@
+"""Reliability: bad torque commands at the simulator.
+
+The simulator runs (wall time, ``diagnostics_period`` 0.2 s) alone for the whole
+module; the probe in the test process is the controller: it publishes torque commands
+(a 50 Hz timer repeating the command the test sets, or bursts from the test thread)
+and records ``/joint_states`` (the effort of the wheel joints is the torque the
+simulator applied), ``/odom`` and ``/diagnostics`` (the simulator's counters).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+from conftest import CONFIG, Processes, executable
+from diagnostic_msgs.msg import DiagnosticArray
+from nav_msgs.msg import Odometry
+from nav_msgs.msg import Path as PathMsg
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, String
+from test_reliability_common import LATCHED, FakeVehicle, Probe, diagnostic_values, joint_names, make_path, wait
+
+N_CASTERS = 4
+TORQUE_LIMIT = 100.0  # [N m] the simulator's default torque_limit
+COMMAND_TIMEOUT = 0.25  # [s] the simulator's default command_timeout
+ODOM_TIMEOUT = 0.25  # [s] the controller's default odom_timeout
+
+
+def _group(tmp_path_factory: pytest.TempPathFactory, name: str) -> Processes:
+    env = dict(os.environ)
+    env["PYTHONUNBUFFERED"] = "1"
+    return Processes(tmp_path_factory.mktemp(name), env)
+
+
+
+
+@dataclass
+class Sim:
+    group: Processes
+    probe: Probe
+    pub: object
+    joints: object
+    odom: object
+    diag: object
+    command: list[float] | None = None
+
+    def set_command(self, values: list[float] | None) -> None:
+        with self.probe.lock:
+            self.command = values
+
+    def log(self) -> str:
+        return self.group.log("simulator")
+
+    def alive(self) -> bool:
+        return self.group.get("simulator").proc.poll() is None
+
+    def effort_since(self, t: float) -> np.ndarray:
+        return np.array(self.joints.since(t))
+
+    def counters(self) -> dict[str, float]:
+        msg = self.diag.last()
+        values = diagnostic_values(msg, "physics") if msg is not None else None
+        return {k: float(v) for k, v in (values or {}).items() if k != "time_mode"}
+
+    def wait_counter(self, key: str, above: float, timeout: float = 5.0) -> float:
+        wait(lambda: self.counters().get(key, -1) > above, timeout)
+        return self.counters().get(key, -1)
+
+    def wait_effort(self, values: list[float], timeout: float = 5.0) -> bool:
+        want = np.asarray(values)
+        return wait(lambda: self.joints.last() is not None and np.array_equal(self.joints.last(), want), timeout)
+
+
+@pytest.fixture(scope="module")
+def sim(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Sim]:
+    group = _group(tmp_path_factory, "sim_logs")
+    probe = Probe("commands_probe")
+    try:
+        group.start("simulator", [executable("simulator"), "--ros-args", "--params-file", str(CONFIG),
+                                  "-p", "diagnostics_period:=0.2"])
+        joints = probe.record(JointState, "/joint_states", keep=lambda m: list(m.effort)[N_CASTERS:])
+        odom = probe.record(Odometry, "/odom", keep=lambda m: m.pose.pose.position.x)
+        diag = probe.record(DiagnosticArray, "/diagnostics",
+                            keep=lambda m: m if diagnostic_values(m, "physics") is not None else None)
+        pub = probe.publisher(Float64MultiArray, "/wheel_torque_controller/commands")
+        s = Sim(group, probe, pub, joints, odom, diag)
+        msg = Float64MultiArray()
+
+        def tick() -> None:
+            if s.command is not None:
+                msg.data = [float(v) for v in s.command]
+                pub.publish(msg)
+
+        probe.timer(0.02, tick)
+        diag.messages  # noqa: B018
+        ok = wait(lambda: len(joints) > 20 and pub.get_subscription_count() > 0 and s.counters(), 60.0)
+        assert ok, group.dump_logs()
+        yield s
+    finally:
+        probe.close()
+        group.stop_all()
+
+
+def _diag_last(sim: Sim) -> None:
+    # keep only the simulator's DiagnosticArrays in the record (the keep() above maps others to None)
+    with sim.probe.lock:
+        pairs = [(m, t) for m, t in zip(sim.diag.messages, sim.diag.local_s) if m is not None]
+        sim.diag.messages[:] = [m for m, _ in pairs]
+        sim.diag.local_s[:] = [t for _, t in pairs]
+
+
+def _apply_good(sim: Sim, value: float = 1.0) -> list[float]:
+    good = [value] * (2 * N_CASTERS)
+    sim.set_command(good)
+    assert sim.wait_effort(good), (sim.joints.last(), sim.log()[-1500:])
+    return good
+
+
+@pytest.mark.parametrize("length", [0, 3, 9])
+def test_torque_command_of_wrong_length_is_rejected_and_counted(sim: Sim, length: int) -> None:
+    _apply_good(sim)
+    _diag_last(sim)
+    before = sim.counters()["commands_rejected_length"]
+    warned = sim.log().count(f"expected 8 torques, got {length}")
+    t = time.monotonic()
+    sim.set_command([5.0] * length)
+    # The rejected commands do not refresh the timeout: the last good one ends after 0.25 s.
+    assert sim.wait_effort([0.0] * 8, timeout=COMMAND_TIMEOUT + 2.0), sim.joints.last()
+    efforts = sim.effort_since(t)
+    assert not np.any(efforts == 5.0)  # never applied
+    assert sim.wait_counter("commands_rejected_length", before) > before
+    assert wait(lambda: sim.log().count(f"expected 8 torques, got {length}") > warned, 5.0), sim.log()[-1500:]
+    sim.set_command(None)
+    assert sim.alive()
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_non_finite_torque_command_is_rejected_and_counted(sim: Sim, bad: float) -> None:
+    _apply_good(sim, 2.0)
+    _diag_last(sim)
+    before = sim.counters()["commands_rejected_nonfinite"]
+    t = time.monotonic()
+    cmd = [3.0] * 8
+    cmd[5] = bad
+    sim.set_command(cmd)
+    assert sim.wait_effort([0.0] * 8, timeout=COMMAND_TIMEOUT + 2.0), sim.joints.last()
+    efforts = sim.effort_since(t)
+    assert np.isfinite(efforts).all() and not np.any(efforts == 3.0)
+    assert sim.wait_counter("commands_rejected_nonfinite", before) > before
+    # the warning is throttled to one a second: wait for it
+    assert wait(lambda: f"torque 5 is {bad!r}" in sim.log(), 3.0), sim.log()[-1500:]
+    sim.set_command(None)
+    assert sim.alive()
+
+
+def test_absurd_torque_is_clamped_to_the_limit_and_counted(sim: Sim) -> None:
+    _diag_last(sim)
+    before = sim.counters()["torque_values_clamped"]
+    cmd = [1e9, -1e9, 1e300, -5e2, 99.0, -100.0, 0.0, 100.0 + 1e-9]
+    expected = [TORQUE_LIMIT, -TORQUE_LIMIT, TORQUE_LIMIT, -TORQUE_LIMIT, 99.0, -100.0, 0.0, TORQUE_LIMIT]
+    sim.set_command(cmd)
+    assert sim.wait_effort(expected), sim.joints.last()
+    time.sleep(0.3)
+    after = sim.counters()["torque_values_clamped"]
+    # 5 values beyond +-100 per message (100 itself is not clamped), at 50 Hz.
+    assert after > before and (after - before) % 5 == 0, (before, after)
+    assert "torque command clamped to +-100 N m" in sim.log()
+    sim.set_command(None)
+    assert sim.wait_effort([0.0] * 8, timeout=COMMAND_TIMEOUT + 2.0)
+    assert sim.alive()
+
+
+def test_no_torque_command_times_out_to_zero_torque(sim: Sim) -> None:
+    """Commands stop: the simulator applies zero torque once the last is command_timeout old."""
+    _diag_last(sim)
+    timeouts = sim.counters()["command_timeouts"]
+    _apply_good(sim, 4.0)
+    time.sleep(0.2)
+    sim.set_command(None)
+    t_stop = time.monotonic()  # the last command went out at most one timer period (0.02 s) before
+    assert sim.wait_effort([0.0] * 8, timeout=COMMAND_TIMEOUT + 2.0)
+    i = next(k for k, (e, t) in enumerate(zip(sim.joints.messages, sim.joints.local_s))
+             if t >= t_stop and np.all(np.asarray(e) == 0.0))
+    delay = sim.joints.local_s[i] - t_stop
+    print(f"no command: zero torque {delay * 1e3:.0f} ms after the last command (command_timeout 250 ms)")
+    # timeout 0.25 s, plus one publish period (10 ms), delivery and the probe's own scheduling
+    assert COMMAND_TIMEOUT - 0.03 <= delay <= COMMAND_TIMEOUT + 0.25, delay
+    assert sim.wait_counter("command_timeouts", timeouts) > timeouts
+    assert "no torque command for 0.25 s: zero torque" in sim.log()
+    assert sim.alive()
+
+
+def test_burst_of_commands_far_faster_than_physics(sim: Sim) -> None:
+    """5000 commands as fast as the probe can publish (>> the 1000 Hz physics rate).
+
+    The simulator takes what reaches it (its queue is keep-last 10), applies the latest,
+    keeps its physics and publishing going (no gap in /odom beyond the command timeout)
+    and ends on the last command of the burst, then times out to zero.
+    """
+    _diag_last(sim)
+    accepted = sim.counters()["commands_accepted"]
+    sim.set_command(None)
+    msg = Float64MultiArray()
+    t0 = time.monotonic()
+    k_odom = len(sim.odom)
+    n = 5000
+    for k in range(n):
+        msg.data = [k * 1e-3] * 8
+        sim.pub.publish(msg)
+    burst = time.monotonic() - t0
+    last = [(n - 1) * 1e-3] * 8
+    assert sim.wait_effort(last, timeout=2.0), sim.joints.last()
+    assert sim.wait_effort([0.0] * 8, timeout=COMMAND_TIMEOUT + 2.0)
+    time.sleep(0.5)
+    got = sim.counters()["commands_accepted"] - accepted
+    gaps = np.diff(np.array(sim.odom.received_ns[k_odom:])) * 1e-9
+    rtf = sim.counters()["real_time_factor"]
+    print(f"burst: {n} commands in {burst:.3f} s ({n / burst:.0f}/s), {got:.0f} accepted, "
+          f"largest /odom gap {gaps.max() * 1e3:.0f} ms, real-time factor after {rtf:.2f}")
+    assert 0 < got <= n
+    assert gaps.max() < COMMAND_TIMEOUT
+    assert sim.alive()
+
+

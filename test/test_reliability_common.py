@@ -1,0 +1,279 @@
+"""Shared tools of the reliability tests (``test_reliability_*.py``); this module has no tests.
+
+:class:`Probe` is an rclpy node in the test process, on its own context, spun by a
+background thread: it publishes what a test feeds the system under test (paths,
+torque commands, fake odometry) and records what the system publishes, with the
+middleware's reception time of every message. The DDS domain and localhost
+discovery come from ``conftest`` (imported first, before rclpy), so the probe
+talks only to the processes of this test run.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import conftest  # noqa: F401  (sets ROS_DOMAIN_ID and localhost discovery before rclpy loads)
+import numpy as np
+import rclpy
+import yaml
+from rclpy.context import Context
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+__all__ = [
+    "LATCHED",
+    "RELIABLE",
+    "Probe",
+    "Received",
+    "diagnostic_values",
+    "make_path",
+    "write_params",
+]
+
+RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+CONFIG_TEXT = conftest.CONFIG.read_text()
+
+
+@dataclass
+class Received:
+    """Messages of one topic with their reception times."""
+
+    messages: list[Any] = field(default_factory=list)
+    received_ns: list[int] = field(default_factory=list)  # middleware reception time [ns], system clock
+    local_s: list[float] = field(default_factory=list)  # time.monotonic() in the callback [s]
+
+    def __len__(self) -> int:
+        return len(self.messages)
+
+    def last(self) -> Any:
+        return self.messages[-1] if self.messages else None
+
+    def since(self, t_monotonic: float) -> list[Any]:
+        """Messages whose callback ran at or after ``t_monotonic``."""
+        return [m for m, t in zip(self.messages, self.local_s) if t >= t_monotonic]
+
+
+class Probe:
+    """A test-side rclpy node on its own context, spun in a thread; ``close()`` ends it."""
+
+    def __init__(self, name: str = "reliability_probe") -> None:
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.node = Node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.lock = threading.Lock()
+        self.topics: dict[str, Received] = {}
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        try:
+            while self.context.ok():
+                self.executor.spin_once(timeout_sec=0.05)
+        except (ExternalShutdownException, rclpy.executors.ShutdownException):  # type: ignore[attr-defined]
+            pass
+        except Exception:  # noqa: BLE001  (context shut down under the executor)
+            if self.context.ok():
+                raise
+
+    def close(self) -> None:
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+        self._thread.join(timeout=5.0)
+
+    def __enter__(self) -> Probe:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- publishing and recording
+
+    def publisher(self, msg_type: type, topic: str, qos: QoSProfile = RELIABLE) -> Any:
+        return self.node.create_publisher(msg_type, topic, qos)
+
+    def record(self, msg_type: type, topic: str, qos: QoSProfile = RELIABLE, keep: Callable[[Any], Any] | None = None) -> Received:
+        """Record every message of ``topic`` (``keep(msg)`` instead of the message if given)."""
+        rec = Received()
+        self.topics[topic] = rec
+
+        def on_message(msg: Any, info: Any) -> None:  # two parameters: rclpy passes the MessageInfo
+            now = time.monotonic()
+            t_ns = 0
+            if isinstance(info, dict):
+                t_ns = int(info.get("received_timestamp") or 0)
+            value = keep(msg) if keep is not None else msg
+            with self.lock:
+                rec.messages.append(value)
+                rec.received_ns.append(t_ns or time.time_ns())
+                rec.local_s.append(now)
+
+        self.node.create_subscription(msg_type, topic, on_message, qos)
+        return rec
+
+    def timer(self, period: float, callback: Callable[[], None]) -> Any:
+        return self.node.create_timer(period, callback)
+
+    def wait_for_subscribers(self, pub: Any, count: int = 1, timeout: float = 30.0) -> bool:
+        return wait(lambda: pub.get_subscription_count() >= count, timeout)
+
+    def wait_for_publishers(self, topic: str, count: int = 1, timeout: float = 30.0) -> bool:
+        return wait(lambda: self.node.count_publishers(topic) >= count, timeout)
+
+
+def wait(predicate: Callable[[], bool], timeout: float, period: float = 0.02) -> bool:
+    """Poll ``predicate`` until true or ``timeout`` [s] passes."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(period)
+    return bool(predicate())
+
+
+@contextmanager
+def probe(name: str = "reliability_probe") -> Iterator[Probe]:
+    p = Probe(name)
+    try:
+        yield p
+    finally:
+        p.close()
+
+
+def diagnostic_values(msg: Any, name_contains: str) -> dict[str, str] | None:
+    """KeyValues of the status whose name contains ``name_contains`` in a DiagnosticArray, or None."""
+    for status in msg.status:
+        if name_contains in status.name:
+            return {kv.key: kv.value for kv in status.values}
+    return None
+
+
+def make_path(
+    poses: np.ndarray | list[tuple[float, float, float]],
+    stamps_s: list[float] | np.ndarray | None = None,
+    frame: str = "odom",
+    quaternions: list[tuple[float, float, float, float]] | None = None,
+    stamp0_ns: int | None = None,
+) -> Any:
+    """A nav_msgs/Path from poses (x, y, yaw) [m, m, rad], optional stamps [s], optional explicit quaternions."""
+    from geometry_msgs.msg import PoseStamped  # noqa: PLC0415
+    from nav_msgs.msg import Path as PathMsg  # noqa: PLC0415
+
+    t0 = time.time_ns() if stamp0_ns is None else stamp0_ns
+    msg = PathMsg()
+    msg.header.frame_id = frame
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(t0, 1_000_000_000)
+    out = []
+    for i, (x, y, yaw) in enumerate(poses):
+        ps = PoseStamped()
+        ps.header.frame_id = frame
+        off = 0 if stamps_s is None else round(float(stamps_s[i]) * 1e9)
+        ps.header.stamp.sec, ps.header.stamp.nanosec = divmod(t0 + off, 1_000_000_000)
+        ps.pose.position.x = float(x)
+        ps.pose.position.y = float(y)
+        if quaternions is not None:
+            q = quaternions[i]
+        else:
+            q = (0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw))
+        ps.pose.orientation.x, ps.pose.orientation.y, ps.pose.orientation.z, ps.pose.orientation.w = map(float, q)
+        out.append(ps)
+    msg.poses = out
+    return msg
+
+
+def write_params(path: Path, vehicle: dict[str, Any] | None = None, drop: tuple[str, ...] = (),
+                 sections: dict[str, dict[str, Any]] | None = None, wildcard: dict[str, Any] | None = None) -> Path:
+    """A params file: config/asoc_ugv.yaml with ``vehicle`` entries replaced/added, some dropped, extra sections."""
+    doc = yaml.safe_load(CONFIG_TEXT)
+    veh = doc["/**"]["ros__parameters"]["vehicle"]
+    for name in drop:
+        veh.pop(name)
+    veh.update(vehicle or {})
+    doc["/**"]["ros__parameters"].update(wildcard or {})
+    for node, params in (sections or {}).items():
+        doc[node] = {"ros__parameters": params}
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return path
+
+
+def yaw_of(q: Any) -> float:
+    """Yaw [rad] of a geometry_msgs Quaternion (normalised)."""
+    n = math.sqrt(q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w)
+    x, y, z, w = q.x / n, q.y / n, q.z / n, q.w / n
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def joint_names(n: int = 4) -> list[str]:
+    """The simulator's joint order (docs/DESIGN.md): swivels, then right/left wheel of each caster."""
+    names = [f"caster{i}_swivel_joint" for i in range(n)]
+    for i in range(n):
+        names += [f"caster{i}_right_wheel_joint", f"caster{i}_left_wheel_joint"]
+    return names
+
+
+class FakeVehicle:
+    """Publishes /odom and /joint_states from the probe at ``rate`` [Hz], content set by the test.
+
+    The vehicle is at rest at ``pose`` unless the fields are changed; ``age`` [s] makes the
+    stamps that much older than now; ``odom_on`` / ``joints_on`` stop either stream.
+    Changes are picked up at the next tick (attributes are read under the probe's lock).
+    """
+
+    def __init__(self, probe: Probe, rate: float = 100.0, n: int = 4) -> None:
+        from nav_msgs.msg import Odometry  # noqa: PLC0415
+        from sensor_msgs.msg import JointState  # noqa: PLC0415
+
+        self.probe = probe
+        self.pose = [0.0, 0.0, 0.0]  # x [m], y [m], yaw [rad]
+        self.twist = [0.0, 0.0, 0.0]  # base_link v_x [m/s], v_y [m/s], w [rad/s]
+        self.quaternion: tuple[float, float, float, float] | None = None  # overrides the yaw
+        self.names = joint_names(n)
+        self.position = [0.0] * (3 * n)
+        self.velocity = [0.0] * (3 * n)
+        self.age = 0.0
+        self.odom_on = True
+        self.joints_on = True
+        self.published = 0
+        self._odom_cls, self._js_cls = Odometry, JointState
+        self._pub_odom = probe.publisher(Odometry, "/odom")
+        self._pub_js = probe.publisher(JointState, "/joint_states")
+        self.timer = probe.timer(1.0 / rate, self._tick)
+
+    def _tick(self) -> None:
+        with self.probe.lock:
+            stamp_ns = time.time_ns() - round(self.age * 1e9)
+            sec, nsec = divmod(stamp_ns, 1_000_000_000)
+            if self.odom_on:
+                o = self._odom_cls()
+                o.header.frame_id, o.child_frame_id = "odom", "base_link"
+                o.header.stamp.sec, o.header.stamp.nanosec = sec, nsec
+                o.pose.pose.position.x, o.pose.pose.position.y = float(self.pose[0]), float(self.pose[1])
+                q = self.quaternion or (0.0, 0.0, math.sin(0.5 * self.pose[2]), math.cos(0.5 * self.pose[2]))
+                o.pose.pose.orientation.x, o.pose.pose.orientation.y, o.pose.pose.orientation.z, o.pose.pose.orientation.w = map(float, q)
+                o.twist.twist.linear.x, o.twist.twist.linear.y, o.twist.twist.angular.z = map(float, self.twist)
+                self._pub_odom.publish(o)
+            if self.joints_on:
+                j = self._js_cls()
+                j.header.stamp.sec, j.header.stamp.nanosec = sec, nsec
+                j.name = list(self.names)
+                j.position = [float(v) for v in self.position]
+                j.velocity = [float(v) for v in self.velocity]
+                j.effort = [0.0] * len(self.names)
+                self._pub_js.publish(j)
+            self.published += 1
+
+    def set(self, **fields: Any) -> None:
+        with self.probe.lock:
+            for k, v in fields.items():
+                setattr(self, k, v)
