@@ -233,6 +233,24 @@ def print_load(r: dict[str, Any], args: argparse.Namespace) -> None:
 # -- part 2: the system ----------------------------------------------------------------------------
 
 
+def _wait_for_subscriber(topic: str, node_name: str, timeout: float) -> bool:
+    """Poll the ROS graph until ``node_name`` subscribes to ``topic``."""
+    import rclpy
+
+    if not rclpy.ok():
+        rclpy.init(args=None)
+    node = rclpy.create_node(f"bench_recorder_graph_{os.getpid()}")
+    try:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if any(i.node_name == node_name for i in node.get_subscriptions_info_by_topic(topic)):
+                return True
+            rclpy.spin_once(node, timeout_sec=0.1)
+        return False
+    finally:
+        node.destroy_node()
+
+
 def run_system(env: dict[str, str], log_dir: Path, mode: str, duration: float) -> dict[str, Any]:
     import psutil
 
@@ -253,6 +271,10 @@ def run_system(env: dict[str, str], log_dir: Path, mode: str, duration: float) -
         procs.start("controller", node("controller", [f"lockstep:={'true' if lockstep else 'false'}",
                                                       f"use_sim_time:={'true' if lockstep else 'false'}"]))
         time.sleep(2.0)  # the recorder subscribes to the new topics (discovery every 0.5 s)
+        # send_path waits for *a* subscriber of /path, and the recorder is one: wait until the
+        # controller's subscription is in the graph too, or the path may go to the recorder only.
+        if not _wait_for_subscriber(f"{ns}/path", "controller", 30.0):
+            return {"error": f"the controller never subscribed to {ns}/path:\n{procs.log('controller')}"}
         sender = procs.start("send_path", [str(BIN / "send_path"), "--shape", "figure_eight", "--size", "1.5",
                                            "--wait", "30", "--linger", "5", "--ros-args", "-r", f"__ns:={ns}"])
         try:  # it exits once the controller has acknowledged the path: the run is going from then on
@@ -367,6 +389,9 @@ def main(argv: list[str] | None = None) -> int:
                 code |= "error" in r
                 sys.stdout.flush()
     print(f"(wall time of this run: {time.monotonic() - t_start:.0f} s)")
+    import rclpy
+
+    rclpy.try_shutdown()
     return int(code)
 
 
