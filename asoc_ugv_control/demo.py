@@ -103,6 +103,10 @@ class _StatusWatcher:
         p = msg.pose.pose.position  # type: ignore[attr-defined]
         self.position = (p.x, p.y)
 
+    def has_subscriber(self, topic: str, node_name: str) -> bool:
+        """Whether node ``node_name`` has a subscription on ``topic`` (graph discovery)."""
+        return any(info.node_name == node_name for info in self.node.get_subscriptions_info_by_topic(topic))
+
     def spin(self, seconds: float) -> None:
         self.executor.spin_once(timeout_sec=seconds)
 
@@ -147,16 +151,24 @@ def _run_one(args: argparse.Namespace, controller: str, run_dir: Path, params: P
         group.start("controller", ctl_argv)
         watcher = _StatusWatcher()
         try:
-            time.sleep(1.0)  # let the recorder discover the topics before the path goes out
+            # The path is transient local, but send_path exits once its subscribers have it:
+            # start it only when the controller subscribes, and when the recorder records the
+            # volatile topics, so that neither misses the start of the run.
+            ready_by = time.monotonic() + args.timeout
+            while not (
+                watcher.has_subscriber("/path", "controller")
+                and all(f"recording {t} " in group.get("recorder").log() for t in ("/odom", "/wheel_torque_controller/commands"))
+            ):
+                watcher.spin(0.1)
+                _check_alive(group)
+                if time.monotonic() > ready_by:
+                    raise _RunError(f"the nodes were not up after {args.timeout:.0f} s")
             group.start("send_path", path_argv)
             start = time.monotonic()
             last_print = 0.0
             while watcher.status != "complete":
                 watcher.spin(0.1)
-                dead = [m for m in group.dead() if m.name != "send_path" or (m.returncode or 0) != 0]
-                if dead:
-                    m = dead[0]
-                    raise _RunError(f"{m.name} exited with code {m.returncode}:\n{m.log(3000)}")
+                _check_alive(group)
                 if watcher.status.startswith("rejected"):
                     raise _RunError(f"controller rejected the path: {watcher.status}")
                 elapsed = time.monotonic() - start
@@ -186,6 +198,14 @@ def _run_one(args: argparse.Namespace, controller: str, run_dir: Path, params: P
 
 class _RunError(RuntimeError):
     pass
+
+
+def _check_alive(group: ProcessGroup) -> None:
+    """Raise if a node has exited, or if send_path failed."""
+    dead = [m for m in group.dead() if m.name != "send_path" or (m.returncode or 0) != 0]
+    if dead:
+        m = dead[0]
+        raise _RunError(f"{m.name} exited with code {m.returncode}:\n{m.log(3000)}")
 
 
 def main(argv: list[str] | None = None) -> int:

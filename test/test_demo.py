@@ -1,0 +1,128 @@
+"""The main job as a user runs it: ``run_demo`` end to end, and the setup script's failures.
+
+``run_demo`` starts the simulator, the controller and the recorder as separate
+processes (real DDS, lock-step), sends the paper's step path at 3 m/s, waits for
+completion, stops everything and analyses the bag. The bounds asserted here are
+the ones README.md states for the default run; they follow from the offline
+study (``reproduce``: step path, blended corners, exact plant, exact-model
+inverse dynamics: 2.8 mm RMS, minimum corner speed 71 %, i.e. 1/sqrt(2) of a
+90-degree velocity turn):
+
+* RMS position error below 10 mm (measured 2.8 mm; the closed loop over DDS in
+  lock-step is the offline loop, so anything near 10 mm means a real fault);
+* heading error below 1 mrad (the symmetric vehicle never excites yaw);
+* minimum speed at the corners between 60 % and 80 % of 3 m/s;
+* a bag with every topic the analysis needs and the six plots.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import psutil
+
+from conftest import DOMAIN_ID, REPO, executable
+
+README_BOUNDS = {
+    "rms_position_error_m": 0.010,
+    "max_heading_error_rad": 1e-3,
+    "min_corner_speed_pct": (60.0, 80.0),
+}
+PLOTS = ("xy.png", "error.png", "speed.png", "heading.png", "casters.png", "torques.png")
+
+
+def _our_children() -> set[int]:
+    return {p.pid for p in psutil.Process().children(recursive=True)}
+
+
+def test_run_demo_drives_the_step_path_and_reports_metrics_within_readme_bounds(tmp_path: Path) -> None:
+    before = _our_children()
+    out = tmp_path / "demo"
+    proc = subprocess.run(  # noqa: S603
+        [executable("run_demo"), "--out", str(out), "--domain-id", str(DOMAIN_ID)],
+        capture_output=True,
+        text=True,
+        timeout=240,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    assert "path complete" in proc.stdout
+    (run_dir,) = out.iterdir()
+    bag = run_dir / "bag_inverse_dynamics"
+    assert (bag / "metadata.yaml").exists()
+    assert list(bag.glob("*.mcap"))
+    analysis = run_dir / "analysis"
+    for name in PLOTS:
+        png = analysis / name
+        assert png.exists() and png.stat().st_size > 5000, name
+        assert str(png) in proc.stdout  # the user is told where the plots are
+    metrics = json.loads((analysis / "metrics.json").read_text())["bags"][0]["metrics"]
+    assert metrics["rms_position_error_m"] < README_BOUNDS["rms_position_error_m"], metrics
+    assert metrics["max_heading_error_rad"] < README_BOUNDS["max_heading_error_rad"], metrics
+    low, high = README_BOUNDS["min_corner_speed_pct"]
+    assert low < metrics["min_corner_speed_pct"] < high, metrics
+    assert metrics["n_corners"] >= 5  # 3 stairs: 5 turns between 6 legs
+    # Nothing left behind: every process the demo started has exited.
+    assert _our_children() <= before
+
+
+def test_run_demo_rejects_bad_options_with_a_clear_message(tmp_path: Path) -> None:
+    proc = subprocess.run(  # noqa: S603
+        [executable("run_demo"), "--out", str(tmp_path), "--params", str(tmp_path / "missing.yaml")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert proc.returncode == 2
+    assert "missing.yaml" in proc.stderr and "does not exist" in proc.stderr
+
+
+def _setup_copy(tmp_path: Path) -> Path:
+    """A copy of the files scripts/setup.sh reads, in a scratch project folder."""
+    root = tmp_path / "project"
+    (root / "scripts").mkdir(parents=True)
+    shutil.copy(REPO / "scripts" / "setup.sh", root / "scripts" / "setup.sh")
+    shutil.copy(REPO / "requirements.txt", root / "requirements.txt")
+    shutil.copy(REPO / "setup.py", root / "setup.py")
+    return root
+
+
+def test_setup_without_python_says_what_is_missing(tmp_path: Path) -> None:
+    root = _setup_copy(tmp_path)
+    env = {**os.environ, "PYTHON": str(tmp_path / "no-such-python3")}
+    proc = subprocess.run(  # noqa: S603
+        ["bash", str(root / "scripts" / "setup.sh")], capture_output=True, text=True, env=env, timeout=60, check=False
+    )
+    assert proc.returncode == 2
+    assert "not found" in proc.stderr and "PYTHON=" in proc.stderr
+
+
+def test_setup_with_a_broken_environment_says_how_to_fix_it(tmp_path: Path) -> None:
+    # A .venv whose install stamp is current but whose python cannot import ROS: the
+    # script must not report success; it names the problem and the fix.
+    root = _setup_copy(tmp_path)
+    venv_bin = root / ".venv" / "bin"
+    venv_bin.mkdir(parents=True)
+    fake = venv_bin / "python"
+    fake.write_text(f"#!/bin/sh\nexec {sys.executable} -I -S -c 'import rclpy' \"$@\"\n")
+    fake.chmod(0o755)
+    digest = subprocess.run(
+        "cat requirements.txt setup.py | sha256sum | cut -d' ' -f1",
+        shell=True,  # noqa: S602
+        cwd=root,
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.strip()
+    (root / ".venv" / ".asoc_ugv_installed").write_text(digest + "\n")
+    proc = subprocess.run(  # noqa: S603
+        ["bash", str(root / "scripts" / "setup.sh")], capture_output=True, text=True, timeout=60, check=False
+    )
+    assert proc.returncode == 3
+    assert "broken" in proc.stderr and "remove .venv" in proc.stderr
