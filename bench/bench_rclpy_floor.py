@@ -239,7 +239,9 @@ def measure_floor(executor: str, duration: float, rate: float, domain_id: int, l
     """Start echo and source with ``executor``, wait for the source's figures, stop both."""
     prefix = f"/bench_floor_{os.getpid()}_{executor}"
     common = ["--executor", executor, "--prefix", prefix]
+    log_dir.mkdir(parents=True, exist_ok=True)
     result_path = log_dir / f"floor_{executor}.json"
+    result_path.unlink(missing_ok=True)
     with Procs(log_dir, ros_env(domain_id)) as procs:
         echo = procs.start(f"echo_{executor}", [sys.executable, str(SCRIPT), "--role", "echo", *common])
         source = procs.start(f"source_{executor}", [
@@ -278,6 +280,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--rate", type=float, default=200.0, help="odometry rate [Hz] (default 200, the control rate)")
     p.add_argument("--executor", choices=("single", "events", "both"), default="both",
                    help="rclpy executor in both processes (default: both, one after the other)")
+    p.add_argument("--rounds", type=int, default=1,
+                   help="repeat, alternating the executors, and print medians over the rounds (default 1)")
     p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: from the process id)")
     p.add_argument("--role", choices=("orchestrator", "source", "echo"), default="orchestrator", help=argparse.SUPPRESS)
     p.add_argument("--prefix", default="/bench_floor", help=argparse.SUPPRESS)
@@ -301,11 +305,28 @@ def main(argv: list[str] | None = None) -> int:
                  extra=[f"ros     : RMW {env['RMW_IMPLEMENTATION']}, ROS_DOMAIN_ID {domain_id}, "
                         f"discovery {env['ROS_AUTOMATIC_DISCOVERY_RANGE']}, QoS reliable/volatile/depth {QOS_DEPTH}"])
     failed = False
+    results: dict[str, list[dict[str, Any]]] = {e: [] for e in executors}
     with tempfile.TemporaryDirectory(prefix="bench_floor_") as tmp:
-        for executor in executors:
-            r = measure_floor(executor, args.duration, args.rate, domain_id, Path(tmp))
-            print_floor(executor, r, args.rate)
-            failed |= "error" in r
+        for rnd in range(args.rounds):
+            for executor in executors:
+                if args.rounds > 1:
+                    print(f"[round {rnd + 1} of {args.rounds}]")
+                r = measure_floor(executor, args.duration, args.rate, domain_id, Path(tmp) / f"{executor}_{rnd}")
+                print_floor(executor, r, args.rate)
+                failed |= "error" in r
+                if "error" not in r:
+                    results[executor].append(r)
+                sys.stdout.flush()
+    if args.rounds > 1:
+        print(f"## medians over {args.rounds} rounds (executors alternating in time)")
+        for executor, rs in results.items():
+            if not rs:
+                continue
+            med = lambda key, sub=None: float(np.median([r[key][sub] if sub else r[key] for r in rs]))  # noqa: E731
+            print(f"{executor:7s} latency p50 {med('latency', 'p50'):6.0f} us, p99 {med('latency', 'p99'):7.0f} us, "
+                  f"max {med('latency', 'max'):7.0f} us; CPU source {med('cpu_source_pct'):5.1f} %, echo "
+                  f"{med('cpu_echo_pct'):5.1f} %; lost {sum(r['lost'] for r in rs)} of {sum(r['sent'] for r in rs)}; "
+                  f"machine busy {med('cpu_machine_pct'):.0f} %")
     return 1 if failed else 0
 
 
