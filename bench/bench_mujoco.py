@@ -298,7 +298,6 @@ def sign_check(anchor: Anchor, ours: AsocModel) -> list[str]:
 
 def bench_speed(anchor: Anchor, ours: AsocModel, tau: np.ndarray, repeat: int, batch_steps: int) -> None:
     model = anchor.model
-    ticks = tau.shape[0]
     per_step = np.repeat(tau, round(CONTROL_DT / DT), axis=0)  # (steps, 8): one torque row per 1 ms step
     ctrl_seq = anchor.ctrl_of(per_step)  # (steps, nu)
     n_steps = per_step.shape[0]
@@ -393,7 +392,6 @@ def bench_speed(anchor: Anchor, ours: AsocModel, tau: np.ndarray, repeat: int, b
     print(f"ratio ours (steps=1) / best MuJoCo rollout, 1000 vehicles: {rate_b1 / best_mj[1000]:6.1f} x   (target >= 10)")
     print(f"ratio ours (steps=1) / best MuJoCo rollout, 64 copies:     {rate_b1 / best_mj[64]:6.1f} x")
     print()
-    del ticks
 
 
 # -- accuracy ------------------------------------------------------------------------------------
