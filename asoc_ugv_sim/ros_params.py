@@ -158,11 +158,12 @@ _ROS_TYPE = {
 def _descriptor(spec: ParamSpec, kind: str) -> ParameterDescriptor:
     desc = ParameterDescriptor(description=spec.text(), read_only=True)
     desc.additional_constraints = spec.constraint()
-    if spec.lo is not None and spec.hi is not None:
+    lo = spec.lo if spec.lo is not None else spec.gt  # a strict bound is declared inclusive, checked strictly
+    if lo is not None and spec.hi is not None:
         if kind == "double":
-            desc.floating_point_range = [FloatingPointRange(from_value=float(spec.lo), to_value=float(spec.hi), step=0.0)]
+            desc.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(spec.hi), step=0.0)]
         elif kind == "integer":
-            desc.integer_range = [IntegerRange(from_value=int(spec.lo), to_value=int(spec.hi), step=1)]
+            desc.integer_range = [IntegerRange(from_value=int(lo), to_value=int(spec.hi), step=1)]
     return desc
 
 
