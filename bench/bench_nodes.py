@@ -384,8 +384,10 @@ def run_probe(args: argparse.Namespace) -> int:
             self.tau = np.zeros(2 * n)
             self.k = 0
             self.sent: dict[int, int] = {}
-            self.cmd_ns: list[int] = []
-            self.err_stamps: list[int] = []
+            self.cmd_ns: list[int] = []  # arrival, monotonic [ns]
+            self.cmd_src: list[int] = []  # DDS source timestamp (the controller's publish time) [ns]
+            self.err_stamps: list[int] = []  # stamp of the state each tracking error answers [ns]
+            self.err_src: list[int] = []
             self.phase = "discovery"
             self.phase_end = time.monotonic() + 30.0
             self.window: tuple[int, int] = (0, 0)  # stamps of the measured states
@@ -397,16 +399,18 @@ def run_probe(args: argparse.Namespace) -> int:
             self.od.child_frame_id = "base_link"
             self.create_timer(1.0 / CONTROL_RATE, self._tick)
 
-        def _on_cmd(self, msg: Float64MultiArray) -> None:
+        def _on_cmd(self, msg: Float64MultiArray, info: Any) -> None:
             self.cmd_ns.append(time.monotonic_ns())
+            self.cmd_src.append(int(info["source_timestamp"]))
             data = np.asarray(msg.data, dtype=float)
             if data.shape == (2 * n,) and np.isfinite(data).all():
                 self.tau[:] = data
             if self.phase == "discovery":
                 self.phase, self.phase_end = "warmup", time.monotonic() + 1.0
 
-        def _on_err(self, msg: Vector3Stamped) -> None:
+        def _on_err(self, msg: Vector3Stamped, info: Any) -> None:
             self.err_stamps.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
+            self.err_src.append(int(info["source_timestamp"]))
 
         def _tick(self) -> None:
             now = time.monotonic()
@@ -465,24 +469,40 @@ def run_probe(args: argparse.Namespace) -> int:
             self._odom.publish(od)
 
         def _finish(self) -> None:
-            # Each answer publishes one command, then one tracking error stamped with the state's stamp:
-            # pair them in order (checked by the counts).
+            # Each answer publishes one command, then the reference, then one tracking error stamped
+            # with the state's stamp. So a tracking error belongs to the last command the controller
+            # published before it (DDS source timestamps, the controller's clock), if that command is
+            # not paired yet and less than 50 ms older; lost or unpaired messages are not counted.
+            import bisect
+
             lo, hi = self.window
-            cmds = self.cmd_ns
-            errs = self.err_stamps
-            m = min(len(cmds), len(errs))
+            order = sorted(range(len(self.cmd_src)), key=lambda i: self.cmd_src[i])
+            src_sorted = [self.cmd_src[i] for i in order]
+            used: set[int] = set()
             lat = []
-            for i in range(m):
-                stamp = errs[i]
+            negative = 0
+            answered = 0
+            for stamp, esrc in zip(self.err_stamps, self.err_src):
                 k = round(stamp / (LOCKSTEP_PERIOD * 1e9))
-                if lo <= k <= hi and stamp in self.sent:
-                    lat.append(cmds[i] - self.sent[stamp])
-            answered = sum(1 for s in errs if lo <= round(s / (LOCKSTEP_PERIOD * 1e9)) <= hi)
+                if not (lo <= k <= hi) or stamp not in self.sent:
+                    continue
+                answered += 1
+                j = bisect.bisect_right(src_sorted, esrc) - 1
+                if j < 0 or esrc - src_sorted[j] > 50_000_000 or order[j] in used:
+                    continue
+                used.add(order[j])
+                d = self.cmd_ns[order[j]] - self.sent[stamp]
+                if d < 0:
+                    negative += 1  # would be a pairing error: reported, not used
+                    continue
+                lat.append(d)
             self.result.update({
                 "states_sent": hi - lo + 1,
                 "states_answered": answered,
-                "commands": len(cmds),
-                "tracking_errors": len(errs),
+                "commands": len(self.cmd_ns),
+                "tracking_errors": len(self.err_stamps),
+                "paired": len(lat),
+                "negative": negative,
                 "latency": percentiles(lat),
                 "distance_m": float(math.hypot(self.x[0], self.x[1])),
             })
@@ -533,7 +553,8 @@ def print_latency(r: dict[str, Any]) -> None:
     lc, lf = c["latency"], f["latency"]
     print(f"{'':34s} {'p50':>8s} {'p99':>8s} {'max':>8s} {'mean':>8s}  [us]")
     print(f"{'controller node (lockstep:=true)':34s} {lc['p50']:8.0f} {lc['p99']:8.0f} {lc['max']:8.0f} {lc['mean']:8.0f}"
-          f"  {c['states_answered']} of {c['states_sent']} states answered ({c['commands']} commands)")
+          f"  {c['states_answered']} of {c['states_sent']} states answered, {c['paired']} timed"
+          + (f" ({c['negative']} pairings rejected)" if c.get("negative") else ""))
     print(f"{'bare rclpy echo (floor)':34s} {lf['p50']:8.0f} {lf['p99']:8.0f} {lf['max']:8.0f} {lf['mean']:8.0f}"
           f"  {f['received']} of {f['sent']} echoed")
     print(f"ratio controller / floor: p50 {lc['p50'] / lf['p50']:.2f}x, p99 {lc['p99'] / lf['p99']:.2f}x, "
