@@ -59,6 +59,19 @@ DEEP = QoSProfile(depth=20000, reliability=ReliabilityPolicy.RELIABLE)  # holds 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 START = 60.0  # [s] bound for a node to come up (imports, numba kernels, discovery) on a loaded machine
 ROS = ["--ros-args", "--params-file", str(CONFIG)]
+
+
+def node(name: str, *params: str) -> list[str]:
+    """argv of a node with the params file and node-qualified overrides (``-p simulator:x:=1``).
+
+    Node-qualified, because a plain ``-p x:=1`` is a wildcard override and rcl lets a section
+    of the params file named after the node win over it.
+    """
+    argv = [executable(name), *ROS]
+    for p in params:
+        argv += ["-p", f"{name}:{p}"]
+    return argv
+
 VEHICLE = load_vehicle_params(CONFIG)
 N = VEHICLE.n_casters
 
@@ -187,7 +200,7 @@ def assert_alive(processes: Processes, *names: str) -> None:
 # The short step path of the closed-loop tests: two stairs of 1 m (four segments, three right-angle
 # corners, 4 m) at 2 m/s, corners blended at 4 m/s^2.
 STEP = {"size": 1.0, "steps": 2, "speed": 2.0}
-CONTROL = ["-p", "corner:=blend", "-p", "max_accel:=4.0", "-p", "max_yaw_accel:=4.0"]
+CONTROL = ("corner:=blend", "max_accel:=4.0", "max_yaw_accel:=4.0")
 PERIOD = 0.005  # [s] lockstep_period of the simulator = 1 / control_rate of the controller
 HOLD_AFTER = 1.0  # [s] of simulated time recorded after completion (the controller holds the last pose)
 
@@ -204,10 +217,10 @@ def run_lockstep(processes: Processes, observer: Callable[[str], Observer], tag:
     obs.record(Odometry, "/wheel_odom", DEEP, odom_tuple)
     obs.record(String, "/controller/status", LATCHED, lambda m: m.data)
     obs.start()
-    processes.start(f"simulator_{tag}", [executable("simulator"), *ROS, "-p", "time_mode:=lockstep",
-                                         "-p", f"lockstep_period:={PERIOD}", "-p", "log_period:=0.0"])
-    processes.start(f"controller_{tag}", [executable("controller"), *ROS, "-p", "lockstep:=true",
-                                          "-p", f"control_rate:={1.0 / PERIOD}", *CONTROL])
+    processes.start(f"simulator_{tag}", node("simulator", "time_mode:=lockstep", f"lockstep_period:={PERIOD}",
+                                             "log_period:=0.0"))
+    processes.start(f"controller_{tag}", node("controller", "lockstep:=true", f"control_rate:={1.0 / PERIOD}",
+                                              *CONTROL))
     # Up: the simulator republishes its initial state while no command comes (discovery), and the
     # controller, without a path, does not answer: the simulation waits at t = 0.
     assert wait(lambda: obs.get("/odom") and obs.last("/controller/status") == "idle", START), processes.dump_logs()
@@ -329,9 +342,8 @@ def test_simulator_commands_timeout_rejection_clamp_reset(processes: Processes, 
     pub = obs.node.create_publisher(Float64MultiArray, "/wheel_torque_controller/commands", RELIABLE)
     obs.start()
     timeout = 0.3
-    processes.start("simulator", [executable("simulator"), *ROS, "-p", f"command_timeout:={timeout}",
-                                  "-p", "torque_limit:=5.0", "-p", "initial_x:=1.5", "-p", "initial_yaw:=0.5",
-                                  "-p", "diagnostics_period:=0.5"])
+    processes.start("simulator", node("simulator", f"command_timeout:={timeout}", "torque_limit:=5.0",
+                                      "initial_x:=1.5", "initial_yaw:=0.5", "diagnostics_period:=0.5"))
     assert wait(lambda: obs.last("/joint_states") is not None and pub.get_subscription_count() > 0, START), \
         processes.dump_logs()
     _, names, pos, _, effort = obs.last("/joint_states")
@@ -453,7 +465,7 @@ def test_controller_stale_odometry_rejections_and_empty_path(processes: Processe
     joint_pub = obs.node.create_publisher(JointState, "/joint_states", RELIABLE)
     path_pub = obs.node.create_publisher(Path, "/path", LATCHED)
     obs.start()
-    processes.start("controller", [executable("controller"), *ROS, "-p", "odom_timeout:=0.2"])
+    processes.start("controller", node("controller", "odom_timeout:=0.2"))
     assert wait(lambda: obs.last("/controller/status") == "idle" and odom_pub.get_subscription_count() > 0, START), \
         processes.dump_logs()
     clock = obs.node.get_clock()
@@ -488,7 +500,7 @@ def test_controller_stale_odometry_rejections_and_empty_path(processes: Processe
         path_pub.publish(_path_msg("odom", [(0, 0, 0), (2, 0, 0)]))
         assert wait(lambda: obs.last("/controller/status") == "tracking", 10.0), obs.last("/controller/status")
         assert wait(lambda: any(abs(v) > 1e-3 for v in obs.last("/wheel_torque_controller/commands")), 10.0)
-        assert wait(lambda: obs.last("/controller/reference")[1] > 0.05, 10.0)  # the reference moves on
+        assert wait(lambda: (obs.last("/controller/reference") or (0, 0.0))[1] > 0.05, 10.0)  # it moves on
         refs = obs.get("/controller/reference")
         assert refs[0][1] == pytest.approx(0.0, abs=0.05)
         # The vehicle stays at the origin (the test's odometry), so the error is minus the reference.
@@ -546,8 +558,8 @@ def test_wall_clock_closed_loop_and_zero_torque_on_controller_shutdown(processes
     obs.record(Vector3Stamped, "/controller/tracking_error", RELIABLE, lambda m: math.hypot(m.vector.x, m.vector.y))
     obs.start()
     # A long command timeout, so that only the controller's last command can zero the torque.
-    processes.start("simulator", [executable("simulator"), *ROS, "-p", "command_timeout:=60.0"])
-    processes.start("controller", [executable("controller"), *ROS, *CONTROL])
+    processes.start("simulator", node("simulator", "command_timeout:=60.0"))
+    processes.start("controller", node("controller", *CONTROL))
     assert wait(lambda: obs.last("/controller/status") == "idle" and obs.last("/odom") is not None, START), \
         processes.dump_logs()
     # send_path before anything else moves; the path is short: one stair (2 m, one corner) at 2 m/s.
@@ -589,8 +601,8 @@ def test_sim_time_mode_publishes_clock_and_the_controller_follows_it(processes: 
     obs.record(Odometry, "/controller/reference", RELIABLE, odom_tuple)
     obs.record(String, "/controller/status", LATCHED, lambda m: m.data)
     obs.start()
-    processes.start("simulator", [executable("simulator"), *ROS, "-p", "time_mode:=sim"])
-    processes.start("controller", [executable("controller"), *ROS, "-p", "use_sim_time:=true", *CONTROL])
+    processes.start("simulator", node("simulator", "time_mode:=sim"))
+    processes.start("controller", node("controller", "use_sim_time:=true", *CONTROL))
     assert wait(lambda: obs.last("/controller/status") == "idle" and len(obs.get("/clock")) > 10, START), \
         processes.dump_logs()
     clock = obs.get("/clock")
@@ -614,15 +626,15 @@ def test_sim_time_mode_publishes_clock_and_the_controller_follows_it(processes: 
 
 def test_bad_parameters_exit_nonzero_naming_them(processes: Processes) -> None:
     cases = {
-        "sim_rate": ([executable("simulator"), *ROS, "-p", "physics_rate:=-5.0"], "physics_rate: must be >= 10"),
-        "sim_mode": ([executable("simulator"), *ROS, "-p", "time_mode:=fast"], "time_mode: must be one of"),
-        "sim_lockstep": ([executable("simulator"), *ROS, "-p", "time_mode:=lockstep", "-p", "lockstep_period:=0.0025"],
+        "sim_rate": (node("simulator", "physics_rate:=-5.0"), "physics_rate: must be >= 10"),
+        "sim_mode": (node("simulator", "time_mode:=fast"), "time_mode: must be one of"),
+        "sim_lockstep": (node("simulator", "time_mode:=lockstep", "lockstep_period:=0.0025"),
                          "lockstep_period: must be a whole number of physics steps"),
-        "ctl_type": ([executable("controller"), *ROS, "-p", "controller_type:=pid"], "controller_type: must be one of"),
-        "ctl_vehicle": ([executable("controller"), *ROS, "-p", "vehicle.wheel_radius:=0.0"],
+        "ctl_type": (node("controller", "controller_type:=pid"), "controller_type: must be one of"),
+        "ctl_vehicle": (node("controller", "vehicle.wheel_radius:=0.0"),
                         "vehicle.wheel_radius: must be > 0"),
         "ctl_no_params": ([executable("controller")], "vehicle.chassis_mass: not set"),
-        "ctl_kp": ([executable("controller"), *ROS, "-p", "kp:=-1.0"], "kp: must be > 0"),
+        "ctl_kp": (node("controller", "kp:=-1.0"), "kp: must be > 0"),
     }
     procs = {name: processes.start(name, argv) for name, (argv, _) in cases.items()}
     for name, (_, text) in cases.items():
