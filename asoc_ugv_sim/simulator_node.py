@@ -323,7 +323,7 @@ class SimulatorNode(Node):
         scratch = self._x0.copy()
         self.model.step(scratch, self._zero, self._dt)
         self.model.caster_rates(scratch)
-        WheelOdometry(self.vehicle).update(self._dtheta * 0.0, self._swivel0 * 0.0, self._swivel1 * 0.0, self._dt)
+        WheelOdometry(self.vehicle).update(np.zeros(2 * n), np.zeros(n), np.zeros(n), self._dt)
 
         # time: step counter k, t = k dt
         self._k = 0

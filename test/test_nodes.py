@@ -528,6 +528,18 @@ def test_controller_stale_odometry_rejections_and_empty_path(processes: Processe
         assert ref[1:4] == pytest.approx((0.4, 0.0, 0.0), abs=1e-9) and ref[4:] == (0.0, 0.0, 0.0)
         # At rest exactly at the held pose: inverse dynamics asks for zero acceleration: zero torque.
         assert obs.last("/wheel_torque_controller/commands") == pytest.approx([0.0] * (2 * N), abs=1e-9)
+
+        # A path that starts 1 m away: the current pose is prepended, so the reference starts at the
+        # vehicle (0.4, 0) and not with a 1 m jump at the path's first pose (1.4, 0).
+        # (Holding, the reference was (0.4, 0) already: look at the references once it is tracking;
+        # starting from rest with 1 m/s^2 ramps it takes 0.4 s to move 8 cm.)
+        path_pub.publish(_path_msg("odom", [(1.4, 0, 0), (2.4, 0, 0)]))
+        assert wait(lambda: obs.last("/controller/status") == "tracking", 10.0), obs.last("/controller/status")
+        obs.clear("/controller/reference")
+        assert wait(lambda: any(r[4] > 0.0 for r in obs.get("/controller/reference")), 10.0)
+        first_ref = next(r for r in obs.get("/controller/reference") if r[4] > 0.0)
+        assert 0.4 <= first_ref[1] < 0.5, first_ref  # moving on from where the vehicle is
+        assert "prepending the current pose" in processes.log("controller")
     finally:
         feeding.clear()
         feeder.join(timeout=5.0)

@@ -277,13 +277,17 @@ def test_load_poses_csv_and_yaml(tmp_path: Path) -> None:
 # -- composition: both nodes in one executor -----------------------------------------------------
 
 
-def test_simulator_and_controller_compose_in_one_process(context: Context) -> None:
+@pytest.mark.parametrize(("law", "bound"), [("inverse_dynamics", 1e-6), ("kinematic", 0.02)])
+def test_simulator_and_controller_compose_in_one_process(context: Context, law: str, bound: float) -> None:
     # The nodes are plain Node subclasses taking Node's keyword arguments, so they can share one
     # executor (a component container, a test). Lock-step: the run is as fast as one process goes.
+    # A 1 m line at the nominal 1 m/s with 4 m/s^2 ramps: 1.25 s. Stepped offline, the inverse
+    # dynamics law ends on the end pose (1, 0) to 1e-12 m (the plant is its model), the kinematic
+    # one 9.6 mm past it (its wheel servo lags the stop ramp).
     sim = SimulatorNode(context=context, parameter_overrides=vehicle_overrides(
         {"time_mode": "lockstep", "log_period": 0.0}))
     ctl = ControllerNode(context=context, parameter_overrides=vehicle_overrides(
-        {"lockstep": True, "corner": "blend", "max_accel": 4.0}))
+        {"lockstep": True, "corner": "blend", "max_accel": 4.0, "controller_type": law}))
     probe = rclpy.create_node("probe", context=context)
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
     status: list[str] = []
@@ -300,10 +304,9 @@ def test_simulator_and_controller_compose_in_one_process(context: Context) -> No
         while (not status or status[-1] != "complete") and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.1)
         assert status and status[-1] == "complete", status
-        # 1 m at the nominal 1 m/s with 4 m/s^2 ramps: 1.25 s of simulated time
         assert sim.sim_time == pytest.approx(1.25, abs=0.05)
         p = odom[-1].pose.pose.position
-        assert math.hypot(p.x - 1.0, p.y) < 0.01
+        assert math.hypot(p.x - 1.0, p.y) < bound
     finally:
         executor.shutdown(timeout_sec=1.0)
         for node in (sim, ctl, probe):
