@@ -232,6 +232,87 @@ def run_source(args: argparse.Namespace) -> int:
     return 0 if "error" not in result else 1
 
 
+# -- in-process costs ----------------------------------------------------------------------------
+
+
+def inprocess_costs(domain_id: int) -> None:
+    """Per-callback cost of the executors and per-message cost of publish, in this process.
+
+    A timer that is always due is spun 2000 times: the time per callback is the
+    executor's own overhead (wait-set building over every entity of the node, taking,
+    dispatch), since the callback does nothing. Nodes as the controller has them
+    (3 subscriptions, 5 publishers) with and without the parameter services.
+    """
+    os.environ["ROS_DOMAIN_ID"] = str(domain_id)
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    import array
+
+    import rclpy
+    from geometry_msgs.msg import Vector3Stamped
+    from nav_msgs.msg import Odometry
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    rclpy.init(args=None)
+    prefix = f"/bench_floor_cost_{os.getpid()}"
+    try:
+        print("## in-process: executor overhead per callback (a due timer doing nothing), best of 5 x 2000")
+        cases = [
+            ("timer only, parameter services (the default)", True, 0, 0, "single"),
+            ("timer only, start_parameter_services=False", False, 0, 0, "single"),
+            ("timer + 3 subscriptions + 5 publishers, parameter services", True, 3, 5, "single"),
+            ("timer + 3 subscriptions + 5 publishers, no parameter services", False, 3, 5, "single"),
+            ("timer + 3 subscriptions + 5 publishers, parameter services", True, 3, 5, "events"),
+        ]
+        for i, (label, services, subs, pubs, kind) in enumerate(cases):
+            node = rclpy.create_node(f"bench_floor_cost_{i}", start_parameter_services=services)
+            count = [0]
+
+            def tick(count: list[int] = count) -> None:
+                count[0] += 1
+
+            node.create_timer(1e-6, tick)
+            for j in range(subs):
+                node.create_subscription(Odometry, f"{prefix}/sub{i}_{j}", lambda _m: None, _qos())
+            for j in range(pubs):
+                node.create_publisher(Float64MultiArray, f"{prefix}/pub{i}_{j}", _qos())
+            executor = _executor(kind)
+            executor.add_node(node)
+            for _ in range(200):
+                executor.spin_once(timeout_sec=0.01)
+            best = float("inf")
+            for _ in range(5):
+                c0 = count[0]
+                t0 = time.perf_counter()
+                for _ in range(2000):
+                    executor.spin_once(timeout_sec=0.01)
+                best = min(best, (time.perf_counter() - t0) / max(1, count[0] - c0))
+            print(f"  {label:62s} {kind:6s} {best * 1e6:7.1f} us")
+            executor.shutdown()
+            node.destroy_node()
+        print("## in-process: publish() per message, no subscriber, best of 5 x 2000")
+        node = rclpy.create_node("bench_floor_publish")
+        js = JointState()
+        js.name = [f"joint{i}" for i in range(12)]
+        js.position = js.velocity = js.effort = array.array("d", [0.0] * 12)
+        cmd = Float64MultiArray()
+        cmd.data = array.array("d", [0.0] * 8)
+        for name, msg in (("nav_msgs/Odometry", Odometry()), ("sensor_msgs/JointState (12 joints)", js),
+                          ("std_msgs/Float64MultiArray (8)", cmd), ("geometry_msgs/Vector3Stamped", Vector3Stamped())):
+            pub = node.create_publisher(type(msg), f"{prefix}/{type(msg).__name__}", _qos())
+            best = float("inf")
+            for _ in range(5):
+                t0 = time.perf_counter()
+                for _ in range(2000):
+                    pub.publish(msg)
+                best = min(best, (time.perf_counter() - t0) / 2000)
+            print(f"  {name:62s} {best * 1e6:7.1f} us")
+        node.destroy_node()
+        print()
+    finally:
+        rclpy.try_shutdown()
+
+
 # -- the orchestrator ----------------------------------------------------------------------------
 
 
@@ -282,6 +363,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="rclpy executor in both processes (default: both, one after the other)")
     p.add_argument("--rounds", type=int, default=1,
                    help="repeat, alternating the executors, and print medians over the rounds (default 1)")
+    p.add_argument("--no-inprocess", action="store_true", help="skip the in-process executor and publish costs")
     p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: from the process id)")
     p.add_argument("--role", choices=("orchestrator", "source", "echo"), default="orchestrator", help=argparse.SUPPRESS)
     p.add_argument("--prefix", default="/bench_floor", help=argparse.SUPPRESS)
@@ -304,6 +386,8 @@ def main(argv: list[str] | None = None) -> int:
                  modules=("numpy", "psutil", "rclpy"),
                  extra=[f"ros     : RMW {env['RMW_IMPLEMENTATION']}, ROS_DOMAIN_ID {domain_id}, "
                         f"discovery {env['ROS_AUTOMATIC_DISCOVERY_RANGE']}, QoS reliable/volatile/depth {QOS_DEPTH}"])
+    if not args.no_inprocess:
+        inprocess_costs(domain_id)
     failed = False
     results: dict[str, list[dict[str, Any]]] = {e: [] for e in executors}
     with tempfile.TemporaryDirectory(prefix="bench_floor_") as tmp:
