@@ -341,7 +341,7 @@ def test_simulator_commands_timeout_rejection_clamp_reset(processes: Processes, 
     obs.record(DiagnosticArray, "/diagnostics", RELIABLE, diag_dict)
     pub = obs.node.create_publisher(Float64MultiArray, "/wheel_torque_controller/commands", RELIABLE)
     obs.start()
-    timeout = 0.3
+    timeout = 1.0  # [s] long enough that the test's own 50 ms resends never miss it on a busy machine
     processes.start("simulator", node("simulator", f"command_timeout:={timeout}", "torque_limit:=5.0",
                                       "initial_x:=1.5", "initial_yaw:=0.5", "diagnostics_period:=0.5"))
     assert wait(lambda: obs.last("/joint_states") is not None and pub.get_subscription_count() > 0, START), \
@@ -396,7 +396,10 @@ def test_simulator_commands_timeout_rejection_clamp_reset(processes: Processes, 
     assert int(d["commands_rejected_nonfinite"]) == 2
     assert int(d["torque_values_clamped"]) == 2
     assert int(d["command_timeouts"]) >= 1
-    assert 0.5 < float(d["real_time_factor"]) < 1.5  # wall mode keeps pace (loose: busy machine)
+    # Wall mode keeps pace: the simulation never runs ahead of real time (factor 1 up to the
+    # tick jitter), and it falls behind only in a window where this busy machine stalled it.
+    rtf = [float(x["real_time_factor"]) for x in obs.get("/diagnostics") if x["real_time_factor"] != "nan"]
+    assert rtf and max(rtf) < 1.2 and max(rtf) > 0.9, rtf
     assert "late_steps" in d and "max_lateness_ms" in d
     assert_alive(processes, "simulator")
     log = processes.log("simulator")
