@@ -11,9 +11,10 @@ would buy before anyone makes it. Usage (by ``bench_nodes.py --variant``)::
 * ``gc_freeze``: ``gc.freeze()`` just before spinning, so that the objects of
   the imports and of the node's construction (tens of thousands: numba, numpy,
   rclpy) are no longer traversed by every full garbage collection;
-* ``events``: ``rclpy.spin`` replaced by rclpy's ``EventsExecutor`` driven by
+* ``events``: ``rclpy.spin`` / ``spin_until_future_complete`` replaced by rclpy's ``EventsExecutor`` driven by
   ``spin_once`` (its ``spin()`` busy-loops in these wheels, see
-  ``bench_rclpy_floor.py``).
+  ``bench_rclpy_floor.py``). It does not support guard conditions either: the node's
+  are hidden from it, and the stop future is polled every 0.1 s.
 """
 
 from __future__ import annotations
@@ -37,21 +38,48 @@ def main() -> int:
     import rclpy
 
     original_spin = rclpy.spin
+    original_until = rclpy.spin_until_future_complete
 
-    def spin(node: Any, executor: Any = None) -> None:
+    def prepare(node: Any) -> Any:
+        """Apply the variants just before spinning; the events executor, or None for the stock path."""
         if "gc_freeze" in variants:
             gc.freeze()
+            print(f"[_node_variant] {node.get_name()}: gc.freeze() ({gc.get_freeze_count()} objects)",
+                  file=sys.stderr, flush=True)
         if "events" not in variants:
-            original_spin(node, executor)
-            return
+            return None
         from rclpy.experimental import EventsExecutor
 
+        # The EventsExecutor refuses guard conditions ("Guard conditions not supported"): hide
+        # run_node's wake-up guard from it (the guard stays valid, so the signal handler can still
+        # trigger it); the loops below see the stop future within 0.1 s instead.
+        hidden = list(node.guards)
+        for guard in hidden:
+            node._guards.remove(guard)  # noqa: SLF001
         ex = EventsExecutor()
         ex.add_node(node)
+        print(f"[_node_variant] {node.get_name()}: spinning with the EventsExecutor", file=sys.stderr, flush=True)
+        return ex
+
+    def spin(node: Any, executor: Any = None) -> None:
+        ex = prepare(node)
+        if ex is None:
+            original_spin(node, executor)
+            return
         while rclpy.ok():
             ex.spin_once(timeout_sec=0.1)
 
+    def spin_until_future_complete(node: Any, future: Any, executor: Any = None, timeout_sec: Any = None) -> None:
+        ex = prepare(node)
+        if ex is None:
+            original_until(node, future, executor, timeout_sec)
+            return
+        while rclpy.ok() and not future.done():
+            ex.spin_once(timeout_sec=0.1)
+
+    # The nodes' run_node calls one of these (rclpy.spin or rclpy.spin_until_future_complete).
     rclpy.spin = spin
+    rclpy.spin_until_future_complete = spin_until_future_complete
     return int(module.main([target.rsplit(".", 1)[-1], *sys.argv[3:]]) or 0)
 
 
