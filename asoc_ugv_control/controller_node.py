@@ -81,7 +81,6 @@ from .trajectory import Reference, Trajectory, TrajectoryError
 __all__ = ["ControllerConfig", "ControllerNode", "main"]
 
 CONTROLLER_TYPES = ("inverse_dynamics", "kinematic")
-_NS = 1_000_000_000
 
 
 @dataclass(frozen=True)

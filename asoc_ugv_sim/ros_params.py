@@ -35,7 +35,7 @@ import textwrap
 import types
 import typing
 from collections.abc import Callable, Sequence
-from dataclasses import MISSING, dataclass, field, fields
+from dataclasses import dataclass, field, fields
 from typing import Any, TypeVar
 
 import numpy as np
@@ -56,14 +56,17 @@ __all__ = [
     "config_help",
     "declare_config",
     "declare_vehicle_params",
+    "ns_to_stamp",
     "param",
     "path_to_poses",
     "poses_to_path",
     "quaternion_to_yaw",
     "run_node",
     "sec_to_stamp",
+    "stamp_to_ns",
     "stamp_to_sec",
     "vehicle_help",
+    "wants_help",
     "yaw_to_quaternion",
 ]
 

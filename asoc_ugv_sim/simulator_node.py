@@ -51,7 +51,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import Odometry
 from numba import njit
@@ -73,7 +72,6 @@ __all__ = ["CommandGate", "SimulatorConfig", "SimulatorNode", "WheelOdometry", "
 TIME_MODES = ("wall", "sim", "lockstep")
 ODOM_FRAME = "odom"
 BASE_FRAME = "base_link"
-_NS = 1_000_000_000
 
 
 def joint_names(n: int) -> list[str]:
