@@ -52,6 +52,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--corner", choices=("blend", "impulse"), default="blend", help="corner handling of the controller")
     p.add_argument("--max-accel", type=float, default=3.0, help="blend: acceleration of corner ramps [m/s^2]")
     p.add_argument("--heading", type=float, default=0.0, help="vehicle heading along the path [rad]")
+    p.add_argument("--torque-limit", type=float, default=0.0,
+                   help="controller's per-wheel torque limit [N m] (0: none; the simulator clamps at its own limit)")
     p.add_argument("--model", choices=("exact", "paper"), default="exact", help="model of plant and controller")
     p.add_argument("--time-mode", choices=("lockstep", "wall"), default="lockstep", help="simulator time mode")
     p.add_argument("--params", type=Path, default=None, help="ROS 2 params YAML (default: config/asoc_ugv.yaml)")
@@ -124,24 +126,42 @@ def _run_one(args: argparse.Namespace, controller: str, run_dir: Path, params: P
     bag = run_dir / f"bag_{controller}"
     lockstep = args.time_mode == "lockstep"
     ros = ["--ros-args", "--params-file", str(params)]
-    sim_argv = [_bin("simulator"), *ros, "-p", f"time_mode:={args.time_mode}", "-p", f"model:={args.model}"]
+    # Node-qualified overrides (`node:name:=value`) beat a node section of the params file;
+    # a plain `-p name:=value` would not.
+    sim_argv = [_bin("simulator"), *ros, "-p", f"simulator:time_mode:={args.time_mode}", "-p", f"simulator:model:={args.model}"]
     ctl_argv = [
         _bin("controller"),
         *ros,
         "-p",
-        f"controller_type:={controller}",
+        f"controller:controller_type:={controller}",
         "-p",
-        f"model:={args.model}",
+        f"controller:model:={args.model}",
         "-p",
-        f"lockstep:={'true' if lockstep else 'false'}",
+        f"controller:lockstep:={'true' if lockstep else 'false'}",
         "-p",
-        f"use_sim_time:={'true' if lockstep else 'false'}",
+        f"controller:use_sim_time:={'true' if lockstep else 'false'}",
         "-p",
-        f"corner:={args.corner}",
+        f"controller:corner:={args.corner}",
         "-p",
-        f"max_accel:={args.max_accel}",
+        f"controller:max_accel:={args.max_accel}",
+        "-p",
+        f"controller:torque_limit:={args.torque_limit}",
     ]
+    # What the analysis needs to know and cannot see in the messages goes into the bag's metadata.
+    meta = {
+        "label": controller,
+        "controller": controller,
+        "model": args.model,
+        "desired_speed": args.speed,
+        "shape": args.shape,
+        "corner": args.corner,
+        "time_mode": args.time_mode,
+    }
+    if args.torque_limit > 0:
+        meta["torque_limit"] = args.torque_limit
     rec_argv = [_bin("recorder"), "--output", str(bag)]
+    for key, value in meta.items():
+        rec_argv += ["--meta", f"{key}={value}"]
     path_argv = [_bin("send_path"), "--shape", args.shape, "--speed", str(args.speed), "--heading", str(args.heading)]
     path_argv += ["--size", str(args.size), "--steps", str(args.steps)]
     print(f"[{controller}] ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, logs in {run_dir / controller}")
@@ -213,6 +233,9 @@ def main(argv: list[str] | None = None) -> int:
     params = args.params or _default_config()
     if not params.exists():
         print(f"run_demo: params file {params} does not exist", file=sys.stderr)
+        return 2
+    if not args.torque_limit >= 0:
+        print("run_demo: --torque-limit must be >= 0 [N m]", file=sys.stderr)
         return 2
     if not args.speed > 0:
         print("run_demo: --speed must be > 0 [m/s]", file=sys.stderr)

@@ -13,10 +13,14 @@ a ``t`` column is timed by it (relative times, strictly increasing) unless
 
 Delivery: ``/path`` is reliable and transient local (depth 1), so a controller
 that starts later still gets it, as long as this publisher is alive. The tool
-waits up to ``--wait`` seconds for a subscriber, publishes, waits until every
-subscriber acknowledged the path (at most ``--linger`` seconds) and exits; with
-no subscriber after ``--wait`` it exits with code 1 (``--wait 0``: publish
-anyway, linger and exit 0).
+waits up to ``--wait`` seconds until a node named ``--wait-for`` (default
+``controller``; empty: any subscriber) subscribes and every subscriber the graph
+shows is matched, publishes, waits until every subscriber acknowledged the path
+(at most ``--linger`` seconds) and exits; with no such subscriber after
+``--wait`` it exits with code 1 (``--wait 0``: publish anyway, linger and exit 0).
+Waiting for the controller by name matters when a recorder runs: otherwise the
+recorder alone may take and acknowledge the path, and the controller, still
+starting, would never see it once this publisher is gone.
 
 Exit codes: 0 sent (and acknowledged by every subscriber); 1 no subscriber or
 not acknowledged in time; 2 bad options or file.
@@ -146,6 +150,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--frame", default="odom", help="frame id of the path and of every pose (default: odom)")
     p.add_argument("--topic", default="path", help="topic (default: path)")
     p.add_argument("--wait", type=float, default=10.0, help="wait this long for a subscriber [s] (default 10; 0: none)")
+    p.add_argument("--wait-for", default="controller", metavar="NODE",
+                   help="wait for a subscriber of this node name (default: controller; '' for any subscriber)")
     p.add_argument("--linger", type=float, default=2.0,
                    help="after publishing, wait this long at most for acknowledgement [s] (default 2)")
     return p
@@ -212,11 +218,19 @@ def _send(opts: argparse.Namespace, poses: np.ndarray, stamps: np.ndarray | None
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         pub = node.create_publisher(Path, opts.topic, latched)
         deadline = time.monotonic() + opts.wait
-        while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+
+        def ready() -> bool:
+            infos = node.get_subscriptions_info_by_topic(pub.topic_name)
+            wanted = not opts.wait_for or any(i.node_name == opts.wait_for for i in infos)
+            return wanted and 0 < len(infos) <= pub.get_subscription_count()
+
+        while not ready() and time.monotonic() < deadline:
             rclpy.spin_once(node, timeout_sec=0.05)
         subscribers = pub.get_subscription_count()
-        if subscribers == 0 and opts.wait > 0.0:
-            print(f"send_path: no subscriber on {pub.topic_name} after {opts.wait:g} s", file=sys.stderr)
+        if not ready() and opts.wait > 0.0:
+            who = f"node {opts.wait_for!r}" if opts.wait_for else "any node"
+            print(f"send_path: no subscriber from {who} on {pub.topic_name} after {opts.wait:g} s "
+                  f"({subscribers} other subscriber(s))", file=sys.stderr)
             return 1
         msg = poses_to_path(poses, stamps, opts.frame, node.get_clock().now().nanoseconds, Path, PoseStamped)
         pub.publish(msg)

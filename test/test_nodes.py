@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 import subprocess
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -674,5 +675,39 @@ def test_send_path_without_subscriber_times_out() -> None:
     out = subprocess.run([executable("send_path"), "square", "--wait", "0.5"], capture_output=True, text=True,
                          timeout=120, check=False)
     assert out.returncode == 1
-    assert "no subscriber on /path after 0.5 s" in out.stderr
+    assert "no subscriber from node 'controller' on /path after 0.5 s" in out.stderr
 
+
+
+def test_send_path_waits_for_the_controller_not_for_any_subscriber(processes: Processes) -> None:
+    # A recorder subscribes to /path too. If send_path published as soon as *a* subscriber
+    # matched, the recorder alone could take and acknowledge the path, send_path would exit,
+    # and a controller still starting would never get it (transient local lives with the
+    # publisher). So a subscriber of another name is not enough; '--wait-for ""' accepts it.
+    listener = processes.start("listener", [sys.executable, "-c", _PATH_LISTENER])
+    assert processes.wait_for_log("listener", "listening", 60), processes.log("listener")
+    out = subprocess.run([executable("send_path"), "square", "--wait", "3"], capture_output=True, text=True,
+                         timeout=120, check=False, env=processes.env)
+    assert out.returncode == 1, out.stdout + out.stderr
+    assert "no subscriber from node 'controller'" in out.stderr and "1 other subscriber" in out.stderr
+    out = subprocess.run([executable("send_path"), "square", "--wait", "20", "--wait-for", ""], capture_output=True,
+                         text=True, timeout=120, check=False, env=processes.env)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert processes.wait_for_log("listener", "got 5 poses", 30), processes.log("listener")
+    assert listener.poll() is None
+
+
+_PATH_LISTENER = """
+import rclpy
+from nav_msgs.msg import Path
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+rclpy.init()
+node = rclpy.create_node("not_the_controller")
+qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+node.create_subscription(Path, "/path", lambda m: print(f"got {len(m.poses)} poses", flush=True), qos)
+print("listening", flush=True)
+try:
+    rclpy.spin(node)
+except BaseException:
+    pass
+"""
