@@ -47,7 +47,7 @@ from rclpy.exceptions import (
 )
 from rclpy.parameter import Parameter
 
-from .params import _ARRAYS, _SCALARS, ParameterError, VehicleParams
+from .params import _ARRAYS, _SCALARS, ParameterError, VehicleParams, load_params_section
 
 __all__ = [
     "ParamSpec",
@@ -330,7 +330,9 @@ def declare_vehicle_params(node: Any, prefix: str = "vehicle.") -> VehicleParams
             )
         values[f.name] = _check_value(name, kind, value, spec)
     try:
-        return VehicleParams(**values)
+        params = VehicleParams(**values)
+        _check_undeclared(node, _PARAMS_FILE_SECTIONS)
+        return params
     except ParameterError:
         raise
     except (TypeError, ValueError) as exc:  # pragma: no cover - VehicleParams raises ParameterError
@@ -509,7 +511,17 @@ def run_node(
     if wants_help(argv):
         print(textwrap.dedent(usage).strip())
         return 0
-    extra = remove_ros_args(argv)[1:]
+    try:
+        sections = _params_file_sections(argv, prog)
+    except ParameterError as exc:
+        print(f"{prog}: bad parameter: {exc}", file=sys.stderr, flush=True)
+        return 2
+    _PARAMS_FILE_SECTIONS[:] = sections
+    try:
+        extra = remove_ros_args(argv)[1:]
+    except Exception as exc:  # noqa: BLE001  (rcl's argument errors: RCLInvalidROSArgsError)
+        print(f"{prog}: bad --ros-args: {exc}", file=sys.stderr, flush=True)
+        return 2
     if extra:
         print(f"{prog}: unexpected argument(s) {' '.join(extra)}; parameters go after --ros-args "
               f"(-p name:=value, --params-file FILE); see {prog} --help", file=sys.stderr)
@@ -523,7 +535,11 @@ def run_node(
         stop.set_result(signum)
         wake[0].trigger()
 
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    except Exception as exc:  # noqa: BLE001  (rcl's argument/params-file errors are RuntimeErrors)
+        print(f"{prog}: cannot start: {exc}", file=sys.stderr, flush=True)
+        return 2
     old_int = signal.signal(signal.SIGINT, on_signal)
     old_term = signal.signal(signal.SIGTERM, on_signal)
     node = None
@@ -552,3 +568,60 @@ def run_node(
         signal.signal(signal.SIGINT, old_int)
         signal.signal(signal.SIGTERM, old_term)
     return 0
+
+
+#: The params files of the node being started by :func:`run_node` (file, section, values),
+#: checked for unknown keys by :func:`declare_vehicle_params` once the node has declared
+#: everything (both nodes declare their vehicle last), before it logs that it started.
+_PARAMS_FILE_SECTIONS: list[tuple[str, str, dict[str, Any]]] = []
+
+#: Parameters every rclpy node accepts without declaring them itself.
+_BUILTIN_PARAMETERS = ("use_sim_time", "start_type_description_service")
+
+
+def _params_file_sections(argv: Sequence[str], node_name: str) -> list[tuple[str, str, dict[str, Any]]]:
+    """Read every ``--params-file`` of ``argv`` before rcl does: (file, section, parameters).
+
+    A missing, unreadable or non-YAML file is a :class:`ParameterError` naming the
+    file (rcl would fail with a traceback). Sections are ``/**`` and the node's own.
+    """
+    out: list[tuple[str, str, dict[str, Any]]] = []
+    args = list(argv)
+    for i, arg in enumerate(args):
+        if arg == "--params-file" and i + 1 < len(args):
+            path = args[i + 1]
+            load_params_section(path)  # raises for a missing or non-YAML file
+            out.append((path, "/**", load_params_section(path)))
+            own = load_params_section(path, node_name)
+            out.append((path, node_name, own))
+    return out
+
+
+def _flatten(values: dict[str, Any], prefix: str = "") -> list[str]:
+    names: list[str] = []
+    for key, value in values.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            names += _flatten(value, name + ".")
+        else:
+            names.append(name)
+    return names
+
+
+def _check_undeclared(node: Any, sections: list[tuple[str, str, dict[str, Any]]]) -> None:
+    """An unknown key in the params file is an error, not silently ignored.
+
+    The node's own section must hold only parameters it declares. The ``/**``
+    section is shared by every node, so there only the ``vehicle.*`` block (which
+    every asoc_ugv node declares) is checked.
+    """
+    for path, section, values in sections:
+        for name in _flatten(values):
+            if section == "/**" and not name.startswith("vehicle."):
+                continue
+            if name in _BUILTIN_PARAMETERS or name.startswith("qos_overrides."):
+                continue
+            if not node.has_parameter(name):
+                known = ", ".join(sorted(p for p in node._parameters if p not in _BUILTIN_PARAMETERS))  # noqa: SLF001
+                msg = f"{name}: unknown parameter in params file {path} (section {section!r}); known: {known}"
+                raise ParameterError(msg)
