@@ -64,11 +64,11 @@ from asoc_ugv_sim.params import ParameterError
 from asoc_ugv_sim.ros_params import (
     PathConversionError,
     config_help,
+    decode_path,
     declare_config,
     declare_vehicle_params,
     ns_to_stamp,
     param,
-    path_to_poses,
     quaternion_to_yaw,
     run_node,
     stamp_to_ns,
@@ -199,7 +199,9 @@ class ControllerNode(Node):
         self._pub_err = self.create_publisher(Vector3Stamped, "~/tracking_error", qos)
         self._pub_status = self.create_publisher(String, "~/status", latched)
         self._pub_diag = self.create_publisher(DiagnosticArray, "diagnostics", qos)
-        self.create_subscription(Path, "path", self._on_path, latched)
+        # Raw: decode_path reads the poses straight into arrays (rclpy's own conversion of a
+        # 10^5-pose path into Python objects would stall the control loop for seconds).
+        self.create_subscription(Path, "path", self._on_path, latched, raw=True)
         self.create_subscription(Odometry, "odom", self._on_odom, qos)
         self.create_subscription(JointState, "joint_states", self._on_joints, qos)
 
@@ -248,25 +250,32 @@ class ControllerNode(Node):
         self._swivel_idx[:] = [index[nm] for nm in self._swivel_names]
         self._wheel_idx[:] = [index[nm] for nm in self._wheel_names]
 
-    def _on_path(self, msg: Path) -> None:
+    def _on_path(self, data: bytes) -> None:
         frame = self.config.odom_frame
         why = None
-        if msg.header.frame_id != frame:
-            why = f"path frame {msg.header.frame_id!r} is not the odometry frame {frame!r}"
+        try:
+            path = decode_path(data, Path)
+        except PathConversionError as exc:
+            why = str(exc)
         else:
-            for i, ps in enumerate(msg.poses):
-                if ps.header.frame_id not in ("", frame):
-                    why = f"pose {i}: frame {ps.header.frame_id!r} is not the odometry frame {frame!r}"
-                    break
-        if why is None:
-            try:
-                poses, stamps = path_to_poses(msg)
-            except PathConversionError as exc:
-                why = str(exc)
+            if path.frame_id != frame:
+                why = f"path frame {path.frame_id!r} is not the odometry frame {frame!r}"
+            else:
+                wrong = path.first_pose_frame_not_in(("", frame))
+                if wrong is not None:
+                    why = f"pose {wrong[0]}: frame {wrong[1]!r} is not the odometry frame {frame!r}"
         if why is not None:
             self.get_logger().error(f"path rejected: {why}")
             self._set_status(f"rejected: {why}")
             return
+        poses, stamps = path.poses, path.stamps
+        if poses.shape[0] > 1 and np.ptp(stamps) > 0.0 and not (np.diff(stamps) > 0.0).all():
+            k = int(np.argmax(np.diff(stamps) <= 0.0)) + 1
+            how = "repeats" if stamps[k] == stamps[k - 1] else "goes backwards"
+            self.get_logger().warning(
+                f"path stamps are not strictly increasing (pose {k}'s stamp {how}): the stamps are "
+                f"ignored and the path is timed at nominal_speed {self.config.nominal_speed:g} m/s"
+            )
         self._pending = (poses, stamps)
         self._paths += 1
         self.get_logger().info(f"path received: {poses.shape[0]} poses" if poses.shape[0] else "empty path: stopping")

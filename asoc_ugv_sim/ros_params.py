@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 import signal
+import struct
 import sys
 import textwrap
 import types
@@ -52,7 +53,10 @@ from .params import _ARRAYS, _SCALARS, ParameterError, VehicleParams, load_param
 __all__ = [
     "ParamSpec",
     "ParameterError",
+    "DecodedPath",
     "PathConversionError",
+    "decode_path",
+    "poses_from_arrays",
     "config_help",
     "declare_config",
     "declare_vehicle_params",
@@ -414,25 +418,159 @@ def path_to_poses(msg: Any) -> tuple[np.ndarray, np.ndarray]:
         the message names the pose index.
     """
     n = len(msg.poses)
-    poses = np.empty((n, 3))
+    xy = np.empty((n, 2))
+    quat = np.empty((n, 4))
     stamps_ns = np.empty(n, dtype=np.int64)
     for i, ps in enumerate(msg.poses):
         p = ps.pose.position
         q = ps.pose.orientation
-        if not (math.isfinite(p.x) and math.isfinite(p.y)):
-            raise PathConversionError(f"pose {i}: position ({p.x}, {p.y}) is not finite")
-        try:
-            yaw = quaternion_to_yaw(q.x, q.y, q.z, q.w)
-        except ValueError as exc:
-            raise PathConversionError(f"pose {i}: {exc}") from None
-        poses[i] = (p.x, p.y, yaw)
+        xy[i] = (p.x, p.y)
+        quat[i] = (q.x, q.y, q.z, q.w)
         stamps_ns[i] = stamp_to_ns(ps.header.stamp)
+    return poses_from_arrays(xy, quat, stamps_ns)
+
+
+def poses_from_arrays(xy: np.ndarray, quat: np.ndarray, stamps_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Positions (N, 2) [m], quaternions (N, 4) x, y, z, w and stamps (N,) [ns] -> (poses, stamps).
+
+    Vectorised: a path of 10^5 poses converts in milliseconds. Errors as :func:`path_to_poses`.
+    """
+    n = xy.shape[0]
+    bad = ~np.isfinite(xy).all(axis=1)
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise PathConversionError(f"pose {i}: position ({xy[i, 0]}, {xy[i, 1]}) is not finite")
+    norm = np.sqrt(np.einsum("ij,ij->i", quat, quat)) if n else np.empty(0)
+    bad_q = ~np.isfinite(norm) | (norm < 1e-9)
+    if bad_q.any():
+        i = int(np.argmax(bad_q))
+        x, y, z, w = quat[i]
+        why = "is not finite" if not np.isfinite(norm[i]) else "has zero norm"
+        raise PathConversionError(f"pose {i}: quaternion ({x}, {y}, {z}, {w}) {why}")
+    poses = np.empty((n, 3))
+    poses[:, :2] = xy
     if n:
-        poses[:, 2] = np.unwrap(poses[:, 2])
+        q = quat / norm[:, None]
+        x, y, z, w = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+        poses[:, 2] = np.unwrap(np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
         stamps = (stamps_ns - stamps_ns[0]).astype(float) * 1e-9
     else:
         stamps = np.empty(0)
     return poses, stamps
+
+
+@dataclass(frozen=True)
+class DecodedPath:
+    """A ``nav_msgs/Path`` as arrays: frame ids, poses (N, 3) and relative stamps (N,) [s]."""
+
+    frame_id: str
+    pose_frame_ids: tuple[str, ...]  # one per pose, or a single entry shared by every pose
+    poses: np.ndarray
+    stamps: np.ndarray
+
+    def first_pose_frame_not_in(self, allowed: Sequence[str]) -> tuple[int, str] | None:
+        """(index, frame id) of the first pose whose frame is not allowed, or None."""
+        for i, frame in enumerate(self.pose_frame_ids):
+            if frame not in allowed:
+                return i, frame
+        return None
+
+
+def _cdr_string(buf: bytes, pos: int) -> tuple[str, int]:
+    """A CDR string at ``pos`` (relative to the payload, aligned to 4) -> (text, end position)."""
+    pos += -pos % 4
+    (length,) = struct.unpack_from("<I", buf, 4 + pos)
+    raw = buf[4 + pos + 4 : 4 + pos + 4 + length]
+    return raw[:-1].decode("utf-8", errors="replace"), pos + 4 + length
+
+
+def decode_path(data: bytes, path_cls: Any = None) -> DecodedPath:
+    """Decode a serialized (CDR) ``nav_msgs/Path`` straight into arrays.
+
+    A subscriber that takes ``/path`` raw avoids rclpy's conversion of every pose
+    into Python objects, which stalls a node for seconds on a path of 10^5 poses.
+    When every pose's frame id has the same length (the usual case), the poses
+    sit at a fixed stride and are read with one numpy structured view; otherwise
+    (or for big-endian data) it falls back to ``rclpy.serialization`` and
+    :func:`path_to_poses`.
+
+    Raises
+    ------
+    PathConversionError
+        As :func:`path_to_poses`, or for a message that does not parse.
+    """
+    try:
+        if len(data) >= 4 and data[1] == 1:  # CDR little endian
+            decoded = _decode_path_strided(data)
+            if decoded is not None:
+                return decoded
+        from rclpy.serialization import deserialize_message  # noqa: PLC0415
+
+        if path_cls is None:
+            from nav_msgs.msg import Path as path_cls  # noqa: PLC0415,N813
+        msg = deserialize_message(data, path_cls)
+    except (struct.error, ValueError, IndexError) as exc:
+        if isinstance(exc, PathConversionError):
+            raise
+        raise PathConversionError(f"path message does not decode: {exc}") from None
+    poses, stamps = path_to_poses(msg)
+    return DecodedPath(msg.header.frame_id, tuple(ps.header.frame_id for ps in msg.poses), poses, stamps)
+
+
+def _decode_path_strided(buf: bytes) -> DecodedPath | None:
+    pos = 8  # header.stamp (sec, nanosec)
+    frame_id, pos = _cdr_string(buf, pos)
+    pos += -pos % 4
+    (n,) = struct.unpack_from("<I", buf, 4 + pos)
+    pos += 4
+    xy = np.empty((n, 2))
+    quat = np.empty((n, 4))
+    stamps_ns = np.empty(n, dtype=np.int64)
+    if n == 0:
+        return DecodedPath(frame_id, (), *poses_from_arrays(xy, quat, stamps_ns))
+
+    def one(i: int, at: int) -> tuple[str, int]:
+        at += -at % 4
+        sec, nsec = struct.unpack_from("<iI", buf, 4 + at)
+        frame, at = _cdr_string(buf, at + 8)
+        at += -at % 8
+        values = struct.unpack_from("<7d", buf, 4 + at)
+        xy[i] = values[0:2]
+        quat[i] = values[3:7]
+        stamps_ns[i] = sec * 1_000_000_000 + nsec
+        return frame, at + 56
+
+    first_frame, pos = one(0, pos)
+    if n > 1:
+        # Records 1.. start 8-aligned; with equal frame-id lengths they have a fixed size.
+        (length,) = struct.unpack_from("<I", buf, 4 + pos + 8)
+        head = 12 + length
+        pad = -head % 8
+        size = head + pad + 56
+        if 4 + pos + (n - 1) * size > len(buf):
+            return None
+        dtype = np.dtype(
+            {
+                "names": ["sec", "nsec", "len", "frame", "pose"],
+                "formats": ["<i4", "<u4", "<u4", f"S{length}", ("<f8", (7,))],
+                "offsets": [0, 4, 8, 12, head + pad],
+                "itemsize": size,
+            }
+        )
+        rec = np.frombuffer(buf, dtype=dtype, count=n - 1, offset=4 + pos)
+        if not (rec["len"] == length).all():
+            return None
+        frames = np.unique(rec["frame"])
+        if frames.size != 1:
+            return None
+        xy[1:] = rec["pose"][:, 0:2]
+        quat[1:] = rec["pose"][:, 3:7]
+        stamps_ns[1:] = rec["sec"].astype(np.int64) * 1_000_000_000 + rec["nsec"]
+        other = frames[0].decode("utf-8", errors="replace")
+        frame_ids = (first_frame,) + (other,) * (n - 1) if other != first_frame else (first_frame,)
+    else:
+        frame_ids = (first_frame,)
+    return DecodedPath(frame_id, frame_ids, *poses_from_arrays(xy, quat, stamps_ns))
 
 
 def poses_to_path(

@@ -311,3 +311,54 @@ def test_simulator_and_controller_compose_in_one_process(context: Context, law: 
         executor.shutdown(timeout_sec=1.0)
         for node in (sim, ctl, probe):
             node.destroy_node()
+
+
+# -- decode_path: serialized Path straight to arrays ----------------------------------------------
+
+
+def test_decode_path_equals_the_message_conversion_for_any_frame_length_and_size() -> None:
+    # The controller takes /path raw and reads the poses with a strided numpy view (fixed
+    # record size when every pose's frame id has the same length). It must give exactly
+    # what rclpy's deserialization + path_to_poses give: same floats, same stamps.
+    from geometry_msgs.msg import PoseStamped  # noqa: PLC0415
+    from nav_msgs.msg import Path  # noqa: PLC0415
+    from rclpy.serialization import serialize_message  # noqa: PLC0415
+
+    from asoc_ugv_sim.ros_params import decode_path, path_to_poses, poses_to_path  # noqa: PLC0415
+
+    rng = np.random.default_rng(7)
+    # frame ids of 1..8 characters move the 8-byte alignment of the doubles in every way
+    for n in (0, 1, 2, 3, 50):
+        for frame in ("o", "od", "odo", "odom", "odom1", "odom12", "odom123", "odom1234"):
+            poses = np.column_stack((rng.normal(size=(n, 2)) * 10, rng.uniform(-3, 3, n)))
+            stamps = np.cumsum(rng.uniform(0.1, 1.0, n)) if n else None
+            msg = poses_to_path(poses, stamps, frame, 1_700_000_000_123_456_789, Path, PoseStamped)
+            decoded = decode_path(serialize_message(msg), Path)
+            expect_poses, expect_stamps = path_to_poses(msg)
+            assert decoded.frame_id == frame
+            assert np.array_equal(decoded.poses, expect_poses)
+            assert np.array_equal(decoded.stamps, expect_stamps)
+            assert decoded.first_pose_frame_not_in(("", frame)) is None
+
+
+def test_decode_path_finds_a_foreign_pose_frame_and_bad_values_by_index() -> None:
+    from geometry_msgs.msg import PoseStamped  # noqa: PLC0415
+    from nav_msgs.msg import Path  # noqa: PLC0415
+    from rclpy.serialization import serialize_message  # noqa: PLC0415
+
+    from asoc_ugv_sim.ros_params import PathConversionError, decode_path, poses_to_path  # noqa: PLC0415
+
+    msg = poses_to_path(np.zeros((5, 3)), None, "odom", 0, Path, PoseStamped)
+    for other in ("map1", "base_link"):  # same length (strided view differs) and another length (fallback)
+        msg.poses[3].header.frame_id = other
+        assert decode_path(serialize_message(msg), Path).first_pose_frame_not_in(("", "odom")) == (3, other)
+    msg.poses[3].header.frame_id = "odom"
+    msg.poses[2].pose.orientation.w = 0.0  # with x = y = z = 0: zero norm
+    with pytest.raises(PathConversionError, match="pose 2: quaternion .* has zero norm"):
+        decode_path(serialize_message(msg), Path)
+    msg.poses[2].pose.orientation.w = 1.0
+    msg.poses[4].pose.position.x = float("inf")
+    with pytest.raises(PathConversionError, match="pose 4: position"):
+        decode_path(serialize_message(msg), Path)
+    with pytest.raises(PathConversionError, match="does not decode"):
+        decode_path(b"\x00\x01\x00\x00\x01\x02", Path)
