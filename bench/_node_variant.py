@@ -3,7 +3,11 @@
 Not part of the nodes: this wraps them, unchanged, to measure what a change
 would buy before anyone makes it. Usage (by ``bench_nodes.py --variant``)::
 
-    python bench/_node_variant.py VARIANTS MODULE [--ros-args ...]
+    python bench/_node_variant.py VARIANTS MODULE [--no-program-name] [ARGS ...]
+
+``MODULE.main`` gets ``[program name, *ARGS]`` (the nodes' ``main(args)`` take
+``sys.argv``), or only ``ARGS`` with ``--no-program-name`` (the recorder's ``main``
+takes ``sys.argv[1:]``).
 
 ``VARIANTS`` is a comma-separated list of
 
@@ -80,7 +84,10 @@ def main() -> int:
     # The nodes' run_node calls one of these (rclpy.spin or rclpy.spin_until_future_complete).
     rclpy.spin = spin
     rclpy.spin_until_future_complete = spin_until_future_complete
-    return int(module.main([target.rsplit(".", 1)[-1], *sys.argv[3:]]) or 0)
+    rest = sys.argv[3:]
+    if rest[:1] == ["--no-program-name"]:
+        return int(module.main(rest[1:]) or 0)
+    return int(module.main([target.rsplit(".", 1)[-1], *rest]) or 0)
 
 
 if __name__ == "__main__":

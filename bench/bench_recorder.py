@@ -156,6 +156,14 @@ def sequence_gaps(seqs: list[int]) -> tuple[int, int]:
 # -- part 1: load ----------------------------------------------------------------------------------
 
 
+def _recorder_cmd(variant: str) -> list[str]:
+    """The recorder's command line: the console script, or wrapped in a what-if variant (bench/_node_variant.py)."""
+    if variant == "stock":
+        return [str(BIN / "recorder")]
+    return [sys.executable, str(SCRIPT.parent / "_node_variant.py"), variant, "asoc_ugv_sim.recorder_node",
+            "--no-program-name"]
+
+
 def run_load(env: dict[str, str], log_dir: Path, args: argparse.Namespace) -> dict[str, Any]:
     from rclpy.serialization import deserialize_message
     from std_msgs.msg import Float64MultiArray
@@ -164,7 +172,7 @@ def run_load(env: dict[str, str], log_dir: Path, args: argparse.Namespace) -> di
     bag = log_dir / "load_bag"
     result_path = log_dir / "load.json"
     with Procs(log_dir / "load", env) as procs:
-        rec = procs.start("recorder", [str(BIN / "recorder"), "-o", str(bag), "--status-period", "0",
+        rec = procs.start("recorder", [*_recorder_cmd(args.variant), "-o", str(bag), "--status-period", "0",
                                        "--compression", args.compression, topic])
         gen_argv = [sys.executable, str(SCRIPT), "--role", "generator", "--topic", topic, "--peer-pid", str(rec.pid),
                     "--result", str(result_path), "--phase-duration", str(args.phase_duration),
@@ -210,7 +218,8 @@ def run_load(env: dict[str, str], log_dir: Path, args: argparse.Namespace) -> di
 
 def print_load(r: dict[str, Any], args: argparse.Namespace) -> None:
     print(f"## 1. load: Float64MultiArray(8) on one topic, publisher QoS reliable/volatile/depth {args.pub_depth}, "
-          f"recorder --compression {args.compression} (queue depth 1000), {args.phase_duration:g} s per phase")
+          f"recorder --compression {args.compression} (queue depth 1000), {args.phase_duration:g} s per phase"
+          + ("" if args.variant == "stock" else f"; recorder variant {args.variant} (bench/_node_variant.py)"))
     if "error" in r:
         print(f"FAILED: {r['error']}\n")
         return
@@ -354,6 +363,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--system-duration", type=float, default=None, help="seconds per system run (default 12, quick 5)")
     p.add_argument("--only", choices=("load", "system"), action="append", help="run only these parts")
     p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: from the process id)")
+    p.add_argument("--variant", default="stock",
+                   help="load part: run the recorder as a what-if variant (stock, events, gc_freeze; bench/_node_variant.py)")
     p.add_argument("--keep", type=Path, default=None, help="keep logs and bags in this new directory (default: deleted)")
     p.add_argument("--role", choices=("orchestrator", "generator"), default="orchestrator", help=argparse.SUPPRESS)
     p.add_argument("--topic", default="", help=argparse.SUPPRESS)
