@@ -25,6 +25,8 @@ Times in this module are integer nanoseconds (``*_ns``) unless a name says ``_s`
 
 from __future__ import annotations
 
+import errno
+
 import heapq
 import math
 import os
@@ -66,6 +68,7 @@ __all__ = [
     "BagReader",
     "BagTopicError",
     "BagTruncatedError",
+    "BagWriteError",
     "BagWriter",
     "Compression",
     "JointStateArrays",
@@ -139,8 +142,25 @@ class BagTopicError(BagError, KeyError):
         return str(self.args[0]) if self.args else ""
 
 
+class BagWriteError(BagError, OSError):
+    """The bag cannot be created or written (read-only or missing directory, disk full, file too large).
+
+    What was written before the failure stays readable (recover it with ``recorder --recover``).
+    """
+
+
 class UnknownMessageTypeError(BagError):
     """No message definition is known for a type (neither in the typestore nor in the bag)."""
+
+
+def _write_error(path: Path, exc: OSError) -> BagWriteError:
+    what = {errno.ENOSPC: "disk full", errno.EFBIG: "file too large", errno.EDQUOT: "disk quota exceeded"}.get(
+        exc.errno or 0, exc.strerror or str(exc)
+    )
+    return BagWriteError(
+        f"{path}: cannot write the bag ({what}); what was written before stays readable "
+        f"(recorder --recover {path})"
+    )
 
 
 @cache
@@ -405,18 +425,24 @@ class BagWriter:
         except FileExistsError:
             msg = f"{self.path} exists already; not overwriting a bag"
             raise BagExistsError(msg) from None
-        self._stream = self.mcap_path.open("xb")
-        self._writer = Writer(
-            self._stream,
-            chunk_size=self.chunk_size,
-            compression=_COMPRESSION_TYPES[self.compression],
-        )
-        self._writer.start(profile="ros2", library=f"asoc_ugv-{self.custom_data['asoc_ugv.version']}")
-        self._writer.add_metadata(METADATA_NAME, dict(self.custom_data))
-        # A metadata.yaml from the start makes the directory a bag even after a crash;
-        # its state key says that the counts in it are not final.
-        self._write_yaml(state="recording")
-        self.flush()
+        except OSError as exc:
+            msg = f"{self.path}: cannot create the bag directory ({exc.strerror or exc})"
+            raise BagWriteError(msg) from None
+        try:
+            self._stream = self.mcap_path.open("xb")
+            self._writer = Writer(
+                self._stream,
+                chunk_size=self.chunk_size,
+                compression=_COMPRESSION_TYPES[self.compression],
+            )
+            self._writer.start(profile="ros2", library=f"asoc_ugv-{self.custom_data['asoc_ugv.version']}")
+            self._writer.add_metadata(METADATA_NAME, dict(self.custom_data))
+            # A metadata.yaml from the start makes the directory a bag even after a crash;
+            # its state key says that the counts in it are not final.
+            self._write_yaml(state="recording")
+            self.flush()
+        except OSError as exc:
+            raise _write_error(self.path, exc) from None
 
     def close(self) -> None:
         """Write the chunk in progress, the summary and footer, then the final metadata.yaml."""
@@ -425,10 +451,19 @@ class BagWriter:
             return
         meta = self._metadata(state="complete")
         inner = yaml.safe_dump(meta["rosbag2_bagfile_information"], default_flow_style=False, sort_keys=False)
-        writer.add_metadata("rosbag2", {"serialized_metadata": inner})
-        writer.finish()
-        stream.flush()
-        os.fsync(stream.fileno())
+        try:
+            writer.add_metadata("rosbag2", {"serialized_metadata": inner})
+            writer.finish()
+            stream.flush()
+            os.fsync(stream.fileno())
+        except OSError as exc:
+            # No room for the summary: the file stays as a truncated bag that --recover repairs.
+            self._writer = self._stream = None
+            try:
+                stream.close()
+            except OSError:
+                pass
+            raise _write_error(self.path, exc) from None
         stream.close()
         self._writer = self._stream = None
         _write_metadata_yaml(self.path, meta)
@@ -502,13 +537,16 @@ class BagWriter:
         except KeyError:
             msg = f"{self.path}: topic {topic!r} was not added"
             raise BagTopicError(msg) from None
-        writer.add_message(
-            channel,
-            log_time=log_time_ns,
-            data=data,
-            publish_time=log_time_ns if publish_time_ns is None else publish_time_ns,
-            sequence=sequence & 0xFFFFFFFF,
-        )
+        try:
+            writer.add_message(
+                channel,
+                log_time=log_time_ns,
+                data=data,
+                publish_time=log_time_ns if publish_time_ns is None else publish_time_ns,
+                sequence=sequence & 0xFFFFFFFF,
+            )
+        except OSError as exc:  # a full chunk is written out here: disk full, file too large
+            raise _write_error(self.path, exc) from None
         self._counts[topic] += 1
         self.message_count += 1
         self.bytes_written += len(data)
@@ -522,7 +560,10 @@ class BagWriter:
         (not of the machine: there is no fsync here, which would stall the recorder).
         """
         writer = self._require_open()
-        writer.flush()
+        try:
+            writer.flush()
+        except OSError as exc:
+            raise _write_error(self.path, exc) from None
 
     # -- internals
 
