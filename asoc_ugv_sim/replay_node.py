@@ -41,7 +41,7 @@ from rclpy.task import Future
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosReliability
 from rosgraph_msgs.msg import Clock
 
-from .bag import BagError, BagMessage, BagReader
+from .bag import BagEmptyError, BagError, BagMessage, BagReader
 
 __all__ = ["ReplayConfig", "ReplayNode", "main", "replay_qos"]
 
@@ -166,6 +166,9 @@ class ReplayNode(Node):
         self._tick = self.create_timer(cfg.tick_period, self._on_tick)
         self._clock_timer = self.create_timer(1.0 / cfg.clock_rate, self._publish_clock) if self.clock_pub else None
         n = sum(self.reader.topics[t].message_count for t in topics)
+        if n == 0:
+            msg = f"{cfg.bag}: no messages to replay" + (f" on {', '.join(topics)}" if topics else "")
+            raise BagEmptyError(msg)
         self.get_logger().info(
             f"replaying {n} messages on {len(topics)} topics from {cfg.bag} "
             f"({self.reader.duration_s:.2f} s, rate {cfg.rate:g}, start +{cfg.start_offset:g} s"
