@@ -36,7 +36,8 @@ Time modes (parameter ``time_mode``), see docs/ros_interface.md:
     processes can go.
 
 Command checks: a command older than ``command_timeout`` (time since it
-arrived) means zero torque; a message of the wrong length or with a non-finite
+arrived) is dropped and the wheels are braked (``brake_torque``, ``brake_gain``)
+until the vehicle stands, then the torque is zero; a message of the wrong length or with a non-finite
 value is rejected (throttled warning, counted; in lockstep the period runs with
 zero torque, so that the loop goes on); values beyond ``torque_limit`` are
 clamped and counted.
@@ -70,6 +71,7 @@ from .ros_params import config_help, declare_config, declare_vehicle_params, ns_
 __all__ = ["CommandGate", "SimulatorConfig", "SimulatorNode", "WheelOdometry", "joint_names", "main"]
 
 TIME_MODES = ("wall", "sim", "lockstep")
+_BRAKE_HOLD_SPEED = 1e-3  # [rad/s] wheel speed below which a braked wheel counts as stopped
 ODOM_FRAME = "odom"
 BASE_FRAME = "base_link"
 
@@ -97,6 +99,10 @@ class SimulatorConfig:
     command_timeout: float = param(0.25, "wall/sim: a command older than this means zero torque", unit="s",
                                    lo=0.001, hi=3600.0)
     torque_limit: float = param(100.0, "wheel torque commands beyond +-this are clamped", unit="N m", gt=0.0, hi=1e6)
+    brake_torque: float = param(2.0, "wall/sim: after a command timeout the motor drivers brake each wheel with up to "
+                                "this torque (0: coast)", unit="N m", lo=0.0, hi=1e6)
+    brake_gain: float = param(1.0, "wall/sim: brake torque per wheel speed, -gain * omega clipped to brake_torque",
+                              unit="N m s/rad", gt=0.0, hi=1e6)
     initial_x: float = param(0.0, "initial and reset position X", unit="m", lo=-1e6, hi=1e6)
     initial_y: float = param(0.0, "initial and reset position Y", unit="m", lo=-1e6, hi=1e6)
     initial_yaw: float = param(0.0, "initial and reset heading phi", unit="rad", lo=-math.pi, hi=math.pi)
@@ -414,16 +420,29 @@ class SimulatorNode(Node):
         self._k += 1
 
     def _command_for_step(self) -> np.ndarray:
-        """The torque for the step starting at step ``_k``: the last command, or zero once it timed out."""
+        """The torque for the step starting at step ``_k``: the last command, or the brake once it timed out.
+
+        On a command timeout the command is dropped and the simulated motor drivers brake,
+        as real drivers do when their command stream stops (the ideal no-slip vehicle has no
+        friction: with zero torque it would coast on for ever): each wheel gets
+        ``-brake_gain * omega`` clipped to ``+-brake_torque``, which stops the vehicle and
+        fades to zero with it (exactly zero once every wheel is below 1e-3 rad/s).
+        ``brake_torque = 0`` coasts.
+        """
         if self._cmd_k is None or self._k - self._cmd_k >= self._timeout_steps:
             if not self._timed_out and self._cmd_k is not None:
                 self._timeouts += 1
                 self.get_logger().warning(
-                    f"no torque command for {self.config.command_timeout:g} s: zero torque",
+                    f"no torque command for {self.config.command_timeout:g} s: command dropped, braking",
                     throttle_duration_sec=5.0,
                 )
             self._timed_out = True
-            return self._zero
+            if self.config.brake_torque <= 0.0:
+                return self._zero
+            _, omega = self.model.caster_rates(self._x)
+            omega[np.abs(omega) < _BRAKE_HOLD_SPEED] = 0.0  # stopped: the brake holds, no torque
+            omega *= -self.config.brake_gain
+            return np.clip(omega, -self.config.brake_torque, self.config.brake_torque, out=omega)
         self._timed_out = False
         return self._gate.tau
 
