@@ -25,6 +25,7 @@ import os
 import re
 import socket
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from datetime import datetime, timezone
@@ -34,6 +35,8 @@ from typing import Any
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import ParameterException
+from rclpy.guard_condition import GuardCondition
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -41,10 +44,13 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
 from .bag import BagError, BagWriter, UnknownMessageTypeError, message_definition, recover_bag
+from .ros_params import freeze_startup_objects
 
 __all__ = ["RecorderConfig", "RecorderNode", "main", "to_bag_qos"]
 
 _COMPRESSIONS = ("none", "lz4", "zstd")
+_DRAIN_MAX = 1000  # most messages taken from one subscription per write batch
+_GATHER_PERIOD = 0.002  # [s] pause of the take thread after it took messages
 
 
 @dataclass(frozen=True)
@@ -173,6 +179,9 @@ class RecorderNode(Node):
         self._skipped: set[str] = set()
         self._received = 0
         self._last_status = (time.monotonic(), 0)
+        self._lock = threading.Lock()  # the writer: the take thread writes, the timers flush
+        self._taker = _TakeThread(self.context, self.writer, self._lock, self.get_logger())
+        self._taker.start()
         self._discover()
         self.create_timer(cfg.discovery_period, self._discover)
         self.create_timer(cfg.flush_period, self._flush)
@@ -270,16 +279,16 @@ class RecorderNode(Node):
             reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
             durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
         )
-        self.writer.add_topic(topic, msgtype, qos=offered, msgdef=msgdef, type_hash=type_hash)
-        write = self.writer.write
-
-        def on_message(data: bytes, info: dict[str, Any]) -> None:
-            received = int(info.get("received_timestamp") or 0) or time.time_ns()
-            sent = int(info.get("source_timestamp") or 0) or received
-            write(topic, received, data, sent, int(info.get("publication_sequence_number") or 0))
-            self._received += 1
-
-        self._subs[topic] = self.create_subscription(msg_class, topic, on_message, qos, raw=True)
+        with self._lock:
+            self.writer.add_topic(topic, msgtype, qos=offered, msgdef=msgdef, type_hash=type_hash)
+        sub = self.create_subscription(msg_class, topic, _unused_callback, qos, raw=True)
+        # Taken by the take thread, not by the executor: hide it (and its QoS event handlers,
+        # which would keep the executor's wait returning) from the executor's wait set.
+        self._subscriptions.remove(sub)
+        for handler in sub.event_handlers:
+            self.remove_waitable(handler)
+        self._subs[topic] = sub
+        self._taker.add(topic, sub, msg_class)
         self.get_logger().info(
             f"recording {topic} [{msgtype}] ({'reliable' if reliable else 'best effort'}"
             f"{', transient local' if latched else ''}; {len(publishers)} publisher(s))",
@@ -288,11 +297,13 @@ class RecorderNode(Node):
     # -- timers
 
     def _flush(self) -> None:
-        if self.writer.is_open:
-            self.writer.flush()
+        with self._lock:
+            if self.writer.is_open:
+                self.writer.flush()
 
     def _status(self) -> None:
         now = time.monotonic()
+        self._received = self._taker.received
         t0, n0 = self._last_status
         rate = (self._received - n0) / max(now - t0, 1e-9)
         self._last_status = (now, self._received)
@@ -305,7 +316,12 @@ class RecorderNode(Node):
         """Close the bag (summary, footer, metadata.yaml); safe to call twice."""
         if not self.writer.is_open:
             return
+        self._taker.stop()
+        self._received = self._taker.received
         for sub in list(self._subs.values()):
+            self._subscriptions.append(sub)  # hidden from the executor; the node destroys it
+            for handler in sub.event_handlers:
+                self.add_waitable(handler)
             self.destroy_subscription(sub)
         self._subs.clear()
         self.writer.close()
@@ -314,6 +330,107 @@ class RecorderNode(Node):
             _say(f"warning: topics never seen: {', '.join(missing)}")
         counts = ", ".join(f"{t} {i.message_count}" for t, i in self.writer.topics.items())
         _say(f"bag closed: {self.writer.path}, {self.writer.message_count} messages ({counts})")
+
+
+def _unused_callback(data: bytes) -> None:  # the take thread takes the messages, not the executor
+    msg = "recorder: a subscription was handed to the executor"
+    raise AssertionError(msg)
+
+
+class _TakeThread:
+    """Takes the raw messages of every recorded subscription and writes them to the bag.
+
+    Why not the executor: rclpy's ``SingleThreadedExecutor`` spends 0.1-0.3 ms of Python per
+    message (it rebuilds its wait set from every entity of the node on every wake-up), and the
+    ``EventsExecutor`` of these wheels rejects callbacks that take the message info (the bag
+    needs its reception and source timestamps and sequence number). This thread waits on a wait
+    set of the subscriptions only (the GIL is released while it waits), takes every message
+    queued on a ready subscription (with its info) and writes the batch under the writer's lock.
+    The executor keeps the timers (discovery, flush, status) and the node's services.
+    """
+
+    def __init__(self, context: Any, writer: BagWriter, lock: threading.Lock, logger: Any) -> None:
+        self._context = context
+        self._writer = writer
+        self._lock = lock
+        self._logger = logger
+        self._entries: tuple[tuple[str, Any, Any], ...] = ()
+        self._wake = GuardCondition(None, None, context=context)
+        self._stopping = False
+        self._thread = threading.Thread(target=self._run, name="recorder-take", daemon=True)
+        self.received = 0
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def add(self, topic: str, sub: Any, msg_class: Any) -> None:
+        """Record ``sub`` (a raw subscription on ``topic``) from now on."""
+        self._entries = (*self._entries, (topic, sub, msg_class))
+        self._wake.trigger()
+
+    def stop(self) -> None:
+        """Take what is queued, then end the thread (safe to call twice)."""
+        self._stopping = True
+        self._wake.trigger()
+        self._thread.join(timeout=10.0)
+
+    def _run(self) -> None:
+        try:
+            self._loop()
+        except Exception as exc:  # noqa: BLE001  (rcl errors once the context is shut down)
+            if not self._stopping and self._context.ok():
+                self._logger.error(f"take thread failed: {type(exc).__name__}: {exc}")
+
+    def _loop(self) -> None:
+        entries: tuple[tuple[str, Any, Any], ...] = ()
+        wait_set = None
+        while True:
+            stopping = self._stopping
+            if entries is not self._entries or wait_set is None:
+                entries = self._entries
+                wait_set = _rclpy.WaitSet(len(entries), 1, 0, 0, 0, 0, self._context.handle)
+            wait_set.clear_entities()
+            for _, sub, _ in entries:
+                wait_set.add_subscription(sub.handle)
+            wait_set.add_guard_condition(self._wake.handle)
+            wait_set.wait(0 if stopping else 100_000_000)  # [ns]
+            ready = wait_set.get_ready_entities("subscription")
+            taken = 0
+            for topic, sub, msg_class in entries:
+                if stopping or sub.handle.pointer in ready:
+                    taken += self._drain(topic, sub.handle, msg_class)
+            if stopping:
+                return
+            if taken:
+                # Let messages gather: one wake-up per message costs more than the message
+                # (the queue, queue_depth deep, holds what arrives meanwhile).
+                time.sleep(_GATHER_PERIOD)
+
+    def _drain(self, topic: str, handle: Any, msg_class: Any) -> int:
+        """Take and write what is queued on one subscription; returns how many messages."""
+        now_ns = time.time_ns
+        count = 0
+        while True:
+            batch = []
+            for _ in range(_DRAIN_MAX):
+                taken = handle.take_message(msg_class, True)
+                if taken is None:
+                    break
+                batch.append(taken)
+            if not batch:
+                return count
+            write = self._writer.write
+            with self._lock:
+                if not self._writer.is_open:
+                    return count
+                for data, info in batch:
+                    received = info.get("received_timestamp") or now_ns()
+                    write(topic, received, data, info.get("source_timestamp") or received,
+                          info.get("publication_sequence_number") or 0)
+            self.received += len(batch)
+            count += len(batch)
+            if len(batch) < _DRAIN_MAX or self._stopping:
+                return count
 
 
 def _say(text: str) -> None:
@@ -405,6 +522,7 @@ def main(args: list[str] | None = None) -> int:
         except SystemExit as exc:
             print(exc, file=sys.stderr)
             return 2
+        freeze_startup_objects()  # no full-collection stalls over the start-up objects
         # rclpy's handlers (SIGINT and SIGTERM) shut the context down: spin ends, the bag closes.
         try:
             rclpy.spin(node)

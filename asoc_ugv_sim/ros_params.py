@@ -28,7 +28,9 @@ This module imports rclpy and message packages; the model and the controllers do
 
 from __future__ import annotations
 
+import gc
 import math
+import os
 import signal
 import struct
 import sys
@@ -60,6 +62,8 @@ __all__ = [
     "config_help",
     "declare_config",
     "declare_vehicle_params",
+    "executor_kind",
+    "freeze_startup_objects",
     "ns_to_stamp",
     "param",
     "path_to_poses",
@@ -664,6 +668,11 @@ def run_node(
         print(f"{prog}: unexpected argument(s) {' '.join(extra)}; parameters go after --ros-args "
               f"(-p name:=value, --params-file FILE); see {prog} --help", file=sys.stderr)
         return 2
+    try:
+        events = executor_kind() == "events"
+    except ParameterError as exc:
+        print(f"{prog}: {exc}", file=sys.stderr, flush=True)
+        return 2
     stop = Future()
     wake: list[Any] = []  # the guard condition, once the node exists
 
@@ -687,9 +696,20 @@ def run_node(
         except ParameterError as exc:
             print(f"{prog}: bad parameter: {exc}", file=sys.stderr, flush=True)
             return 2
-        wake.append(node.create_guard_condition(lambda: None))
+        if events:
+            # The EventsExecutor refuses guard conditions: this one is not the node's (triggering
+            # it is harmless); the spin loop sees the stop future within its 0.1 s timeout.
+            from rclpy.guard_condition import GuardCondition  # noqa: PLC0415
+
+            wake.append(GuardCondition(None, None, context=node.context))
+        else:
+            wake.append(node.create_guard_condition(lambda: None))
+        freeze_startup_objects()
         try:
-            rclpy.spin_until_future_complete(node, stop)
+            if events:
+                _spin_events(node, stop)
+            else:
+                rclpy.spin_until_future_complete(node, stop)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         on_exit = getattr(node, "on_exit", None)
@@ -706,6 +726,57 @@ def run_node(
         signal.signal(signal.SIGINT, old_int)
         signal.signal(signal.SIGTERM, old_term)
     return 0
+
+
+#: Environment variable choosing run_node's executor: ``events`` (the default) or ``single``.
+EXECUTOR_ENV = "ASOC_UGV_EXECUTOR"
+_EXECUTORS = ("events", "single")
+
+
+def executor_kind() -> str:
+    """The executor :func:`run_node` spins with: ``events`` or ``single`` (from :data:`EXECUTOR_ENV`).
+
+    ``events`` is rclpy's ``EventsExecutor`` (C++; about 6 us per callback against
+    0.1-0.3 ms of Python for the ``SingleThreadedExecutor``, see docs/benchmarks.md);
+    ``single`` is ``rclpy.spin_until_future_complete``'s default executor, the fallback.
+    """
+    kind = os.environ.get(EXECUTOR_ENV, "events").strip().lower() or "events"
+    if kind not in _EXECUTORS:
+        msg = f"{EXECUTOR_ENV}={kind!r}: must be one of {_EXECUTORS}"
+        raise ParameterError(msg)
+    return kind
+
+
+def _spin_events(node: Any, stop: Any) -> None:
+    """Spin ``node`` with rclpy's ``EventsExecutor`` until ``stop`` is done or the context ends.
+
+    Driven by ``spin_once`` with a 0.1 s timeout: in the Jazzy wheels the executor's own
+    ``spin()``/``spin_until_future_complete()`` busy-wait and do not see signals.
+    """
+    import rclpy  # noqa: PLC0415
+    from rclpy.experimental import EventsExecutor  # noqa: PLC0415
+
+    executor = EventsExecutor(context=node.context)
+    executor.add_node(node)
+    try:
+        while rclpy.ok(context=node.context) and not stop.done():
+            executor.spin_once(timeout_sec=0.1)
+    finally:
+        executor.remove_node(node)
+        executor.shutdown()
+
+
+def freeze_startup_objects() -> int:
+    """Exempt every object alive now from garbage collection; returns how many.
+
+    Call once the node is built, before it spins. The imports (numba, numpy, rclpy) and
+    the node leave some 70 000 long-lived objects; without this, every full collection
+    traverses them all (about 22 ms on the 2-core test machine, a stall in the middle
+    of a control period). Objects created later are collected as usual.
+    """
+    gc.collect()
+    gc.freeze()
+    return gc.get_freeze_count()
 
 
 #: The params files of the node being started by :func:`run_node` (file, section, values),
