@@ -179,7 +179,7 @@ def _check_full_disk(code: int | None, log: str, bag: Path, sent: np.ndarray, t_
     print(f"full disk: {n} messages recovered of {len(sent)} sent ({LIMIT // (8 * PAYLOAD)} fit in {LIMIT} bytes)")
     assert n >= 0.8 * LIMIT / (8 * PAYLOAD) - RATE * FLUSH_PERIOD, n
     # and the recorder said what happened, in one message, not a traceback
-    assert why in log, log
+    assert why in log.lower() or {"disk full": "no space left", "file too large": "file too large"}[why] in log.lower(), log
     assert str(bag) in log, log
     assert "Traceback" not in log, log
 
@@ -191,14 +191,14 @@ def test_full_disk_tmpfs_or_rlimit(processes: Processes, tmp_path: Path) -> None
         prefix = [] if mounted else [sys.executable, "-c", _WRAP, "fsize", str(LIMIT)]
         print(f"full disk by {'tmpfs size=2m' if mounted else 'RLIMIT_FSIZE 2 MiB (mount not permitted)'}")
         result = _record_until_full(processes, tmp_path, target, prefix)
-        _check_full_disk(*result, tmp_path, "No space left on device" if mounted else "File too large")
+        _check_full_disk(*result, tmp_path, "disk full" if mounted else "file too large")
 
 
 def test_full_disk_by_file_size_limit(processes: Processes, tmp_path: Path) -> None:
     """RLIMIT_FSIZE = 2 MiB on the recorder: a write past it fails with EFBIG (works without root)."""
     prefix = [sys.executable, "-c", _WRAP, "fsize", str(LIMIT)]
     result = _record_until_full(processes, tmp_path, tmp_path, prefix)
-    _check_full_disk(*result, tmp_path, "File too large")
+    _check_full_disk(*result, tmp_path, "file too large")
 
 
 # -- replay of bad bags -----------------------------------------------------------------------

@@ -3,8 +3,15 @@
 The simulator runs (wall time, ``diagnostics_period`` 0.2 s) alone for the whole
 module; the probe in the test process is the controller: it publishes torque commands
 (a 50 Hz timer repeating the command the test sets, or bursts from the test thread)
-and records ``/joint_states`` (the effort of the wheel joints is the torque the
-simulator applied), ``/odom`` and ``/diagnostics`` (the simulator's counters).
+and records ``/joint_states`` (the effort of a wheel joint is the torque the simulator
+applied in its last physics step; with the wheel speed), ``/odom`` and ``/diagnostics``
+(the simulator's counters). Each test starts from rest (``/simulator/reset``).
+
+Once a command is ``command_timeout`` (0.25 s) old the simulator drops it and brakes:
+each wheel gets ``-brake_gain * omega`` clipped to ``+-brake_torque`` (1 N m s/rad,
+2 N m), exactly zero once the wheel is below 1e-3 rad/s (docs/ros_interface.md). So
+"no command in force" shows as efforts that are the brake law of the wheel speeds, and
+then zeros.
 """
 
 from __future__ import annotations
@@ -23,10 +30,13 @@ from nav_msgs.msg import Odometry
 from nav_msgs.msg import Path as PathMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
+from std_srvs.srv import Trigger
 from test_reliability_common import LATCHED, FakeVehicle, Probe, diagnostic_values, joint_names, make_path, wait
 
 N_CASTERS = 4
 TORQUE_LIMIT = 100.0  # [N m] the simulator's default torque_limit
+BRAKE_TORQUE = 2.0  # [N m] the simulator's default brake_torque
+BRAKE_GAIN = 1.0  # [N m s/rad] the simulator's default brake_gain
 COMMAND_TIMEOUT = 0.25  # [s] the simulator's default command_timeout
 ODOM_TIMEOUT = 0.25  # [s] the controller's default odom_timeout
 
@@ -47,6 +57,7 @@ class Sim:
     joints: object
     odom: object
     diag: object
+    reset_client: object
     command: list[float] | None = None
 
     def set_command(self, values: list[float] | None) -> None:
@@ -60,7 +71,34 @@ class Sim:
         return self.group.get("simulator").proc.poll() is None
 
     def effort_since(self, t: float) -> np.ndarray:
-        return np.array(self.joints.since(t))
+        return np.array([e for e, _ in self.joints.since(t)])
+
+    def odom_speed(self) -> float:
+        return float(self.odom.last()[1])
+
+    def reset(self) -> None:
+        """At rest at the origin, no command in force (the service drops it)."""
+        self.set_command(None)
+        time.sleep(0.05)
+        future = self.reset_client.call_async(Trigger.Request())
+        assert wait(future.done, 10.0), "no answer from /simulator/reset"
+        assert future.result().success
+        assert self.wait_effort([0.0] * 8, 5.0)
+
+    def wait_braked_then_zero(self, t: float, timeout: float = 8.0) -> tuple[float, float]:
+        """After ``t``: efforts follow the brake law until they are all zero; returns (t_brake, t_zero) [s after t]."""
+        assert self.wait_effort([0.0] * 8, timeout), self.joints.last()
+        t_brake = t_zero = None
+        with self.probe.lock:
+            samples = [(ts, e, w) for (e, w), ts in zip(self.joints.messages, self.joints.local_s) if ts >= t]
+        for ts, e, w in samples:
+            e, w = np.asarray(e), np.asarray(w)
+            if t_brake is None and _is_brake(e, w):
+                t_brake = ts - t
+            if t_zero is None and not np.any(e):
+                t_zero = ts - t
+        assert t_zero is not None
+        return (t_zero if t_brake is None else t_brake), t_zero
 
     def counters(self) -> dict[str, float]:
         msg = self.diag.last()
@@ -73,7 +111,17 @@ class Sim:
 
     def wait_effort(self, values: list[float], timeout: float = 5.0) -> bool:
         want = np.asarray(values)
-        return wait(lambda: self.joints.last() is not None and np.array_equal(self.joints.last(), want), timeout)
+        return wait(lambda: self.joints.last() is not None and np.array_equal(self.joints.last()[0], want), timeout)
+
+
+def _is_brake(effort: np.ndarray, omega: np.ndarray) -> bool:
+    """Efforts are the brake law of the wheel speeds: -gain * omega clipped, zero below 1e-3 rad/s.
+
+    The effort is that of the last physics step (1 ms) and the speed that of the state
+    after it, so the unsaturated part matches to the speed change of one step.
+    """
+    expected = np.clip(-BRAKE_GAIN * np.where(np.abs(omega) < 1e-3, 0.0, omega), -BRAKE_TORQUE, BRAKE_TORQUE)
+    return bool(np.any(effort)) and bool(np.all(np.abs(effort - expected) < 0.05)) and bool(np.all(np.abs(effort) <= BRAKE_TORQUE))
 
 
 @pytest.fixture(scope="module")
@@ -83,12 +131,15 @@ def sim(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Sim]:
     try:
         group.start("simulator", [executable("simulator"), "--ros-args", "--params-file", str(CONFIG),
                                   "-p", "diagnostics_period:=0.2"])
-        joints = probe.record(JointState, "/joint_states", keep=lambda m: list(m.effort)[N_CASTERS:])
-        odom = probe.record(Odometry, "/odom", keep=lambda m: m.pose.pose.position.x)
+        joints = probe.record(JointState, "/joint_states",
+                              keep=lambda m: (list(m.effort)[N_CASTERS:], list(m.velocity)[N_CASTERS:]))
+        odom = probe.record(Odometry, "/odom", keep=lambda m: (m.pose.pose.position.x,
+                                                             math.hypot(m.twist.twist.linear.x, m.twist.twist.linear.y)))
         diag = probe.record(DiagnosticArray, "/diagnostics",
                             keep=lambda m: m if diagnostic_values(m, "physics") is not None else None)
         pub = probe.publisher(Float64MultiArray, "/wheel_torque_controller/commands")
-        s = Sim(group, probe, pub, joints, odom, diag)
+        reset_client = probe.node.create_client(Trigger, "/simulator/reset")
+        s = Sim(group, probe, pub, joints, odom, diag, reset_client)
         msg = Float64MultiArray()
 
         def tick() -> None:
@@ -98,7 +149,8 @@ def sim(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Sim]:
 
         probe.timer(0.02, tick)
         diag.messages  # noqa: B018
-        ok = wait(lambda: len(joints) > 20 and pub.get_subscription_count() > 0 and s.counters(), 60.0)
+        ok = wait(lambda: len(joints) > 20 and pub.get_subscription_count() > 0 and s.counters()
+                  and reset_client.service_is_ready(), 60.0)
         assert ok, group.dump_logs()
         yield s
     finally:
@@ -115,6 +167,7 @@ def _diag_last(sim: Sim) -> None:
 
 
 def _apply_good(sim: Sim, value: float = 1.0) -> list[float]:
+    sim.reset()
     good = [value] * (2 * N_CASTERS)
     sim.set_command(good)
     assert sim.wait_effort(good), (sim.joints.last(), sim.log()[-1500:])
@@ -129,8 +182,10 @@ def test_torque_command_of_wrong_length_is_rejected_and_counted(sim: Sim, length
     warned = sim.log().count(f"expected 8 torques, got {length}")
     t = time.monotonic()
     sim.set_command([5.0] * length)
-    # The rejected commands do not refresh the timeout: the last good one ends after 0.25 s.
-    assert sim.wait_effort([0.0] * 8, timeout=COMMAND_TIMEOUT + 2.0), sim.joints.last()
+    # The rejected commands do not refresh the timeout: the last good one ends after 0.25 s,
+    # then the brake, then zero.
+    t_brake, _ = sim.wait_braked_then_zero(t)
+    assert t_brake <= COMMAND_TIMEOUT + 0.25, t_brake
     efforts = sim.effort_since(t)
     assert not np.any(efforts == 5.0)  # never applied
     assert sim.wait_counter("commands_rejected_length", before) > before
@@ -148,7 +203,8 @@ def test_non_finite_torque_command_is_rejected_and_counted(sim: Sim, bad: float)
     cmd = [3.0] * 8
     cmd[5] = bad
     sim.set_command(cmd)
-    assert sim.wait_effort([0.0] * 8, timeout=COMMAND_TIMEOUT + 2.0), sim.joints.last()
+    t_brake, _ = sim.wait_braked_then_zero(t)
+    assert t_brake <= COMMAND_TIMEOUT + 0.25, t_brake
     efforts = sim.effort_since(t)
     assert np.isfinite(efforts).all() and not np.any(efforts == 3.0)
     assert sim.wait_counter("commands_rejected_nonfinite", before) > before
@@ -159,6 +215,7 @@ def test_non_finite_torque_command_is_rejected_and_counted(sim: Sim, bad: float)
 
 
 def test_absurd_torque_is_clamped_to_the_limit_and_counted(sim: Sim) -> None:
+    sim.reset()
     _diag_last(sim)
     before = sim.counters()["torque_values_clamped"]
     cmd = [1e9, -1e9, 1e300, -5e2, 99.0, -100.0, 0.0, 100.0 + 1e-9]
@@ -170,28 +227,26 @@ def test_absurd_torque_is_clamped_to_the_limit_and_counted(sim: Sim) -> None:
     # 5 values beyond +-100 per message (100 itself is not clamped), at 50 Hz.
     assert after > before and (after - before) % 5 == 0, (before, after)
     assert "torque command clamped to +-100 N m" in sim.log()
-    sim.set_command(None)
-    assert sim.wait_effort([0.0] * 8, timeout=COMMAND_TIMEOUT + 2.0)
+    sim.reset()  # 100 N m per wheel for 0.3 s spins the wheels up far; the brake would take a while
     assert sim.alive()
 
 
-def test_no_torque_command_times_out_to_zero_torque(sim: Sim) -> None:
-    """Commands stop: the simulator applies zero torque once the last is command_timeout old."""
+def test_no_torque_command_times_out_to_the_brake_then_zero(sim: Sim) -> None:
+    """Commands stop: once the last is command_timeout old the simulator brakes, then holds at zero."""
+    _apply_good(sim, 4.0)
     _diag_last(sim)
     timeouts = sim.counters()["command_timeouts"]
-    _apply_good(sim, 4.0)
     time.sleep(0.2)
     sim.set_command(None)
     t_stop = time.monotonic()  # the last command went out at most one timer period (0.02 s) before
-    assert sim.wait_effort([0.0] * 8, timeout=COMMAND_TIMEOUT + 2.0)
-    i = next(k for k, (e, t) in enumerate(zip(sim.joints.messages, sim.joints.local_s))
-             if t >= t_stop and np.all(np.asarray(e) == 0.0))
-    delay = sim.joints.local_s[i] - t_stop
-    print(f"no command: zero torque {delay * 1e3:.0f} ms after the last command (command_timeout 250 ms)")
+    speed0 = sim.odom_speed()
+    t_brake, t_zero = sim.wait_braked_then_zero(t_stop)
+    print(f"no command: brake {t_brake * 1e3:.0f} ms after the last command (command_timeout 250 ms), "
+          f"wheels stand {t_zero:.2f} s after it (from {speed0:.2f} m/s)")
     # timeout 0.25 s, plus one publish period (10 ms), delivery and the probe's own scheduling
-    assert COMMAND_TIMEOUT - 0.03 <= delay <= COMMAND_TIMEOUT + 0.25, delay
+    assert COMMAND_TIMEOUT - 0.03 <= t_brake <= COMMAND_TIMEOUT + 0.25, t_brake
     assert sim.wait_counter("command_timeouts", timeouts) > timeouts
-    assert "no torque command for 0.25 s: zero torque" in sim.log()
+    assert wait(lambda: "no torque command for 0.25 s" in sim.log(), 3.0), sim.log()[-1500:]
     assert sim.alive()
 
 
@@ -202,9 +257,9 @@ def test_burst_of_commands_far_faster_than_physics(sim: Sim) -> None:
     keeps its physics and publishing going (no gap in /odom beyond the command timeout)
     and ends on the last command of the burst, then times out to zero.
     """
+    sim.reset()
     _diag_last(sim)
     accepted = sim.counters()["commands_accepted"]
-    sim.set_command(None)
     msg = Float64MultiArray()
     t0 = time.monotonic()
     k_odom = len(sim.odom)
@@ -215,8 +270,8 @@ def test_burst_of_commands_far_faster_than_physics(sim: Sim) -> None:
     burst = time.monotonic() - t0
     last = [(n - 1) * 1e-3] * 8
     assert sim.wait_effort(last, timeout=2.0), sim.joints.last()
-    assert sim.wait_effort([0.0] * 8, timeout=COMMAND_TIMEOUT + 2.0)
-    time.sleep(0.5)
+    sim.wait_braked_then_zero(time.monotonic())
+    time.sleep(0.3)
     got = sim.counters()["commands_accepted"] - accepted
     gaps = np.diff(np.array(sim.odom.received_ns[k_odom:])) * 1e-9
     rtf = sim.counters()["real_time_factor"]

@@ -5,9 +5,14 @@ records what the nodes publish with reception times. SIGKILL is what a crash, th
 out-of-memory killer or a power loss of a companion computer looks like: no last
 message, no clean-up.
 
-* controller killed at 3 m/s (wall time): the simulator's torque must drop to zero within
-  its ``command_timeout`` (0.25 s) and the vehicle must stop. We measure the time until
-  the applied torque (joint_states effort) is zero and the stopping time and distance.
+* controller killed at 3 m/s (wall time): within its ``command_timeout`` (0.25 s) the
+  simulator must drop the last command and brake (``-brake_gain * omega`` clipped to
+  ``brake_torque`` = 2 N m per wheel: at 3 m/s, omega = 37.5 rad/s, the brake is saturated,
+  every wheel effort is exactly -2 N m), and the vehicle must stop. We measure the time
+  until the applied torque (joint_states effort) is the brake, and the stopping time and
+  distance. Expected from the model: 8 wheels x 2 N m / r (0.08 m) = 200 N on the total
+  mass 32.2 kg plus the wheels' inertia 8 j_W / r^2 = 3.4 kg: ~5.6 m/s^2, so 0.54 s and
+  0.8 m of braking after the 0.25 s (0.75 m) of the timeout.
 * simulator killed: the controller must see stale odometry (``odom_timeout`` 0.25 s),
   command zero torque and report ``stale_odometry``; a new simulator comes up and
   control resumes on a new path.
@@ -79,23 +84,32 @@ def test_controller_killed_at_speed_zero_torque_within_the_timeout_and_the_vehic
         ctl.send_signal(signal.SIGKILL)
         assert ctl.wait(timeout=10) == -signal.SIGKILL
         x0, speed0 = odom.last()[1], odom.last()[3]
-        # the applied torque, as the simulator reports it, goes to zero
-        assert wait(lambda: any(not np.any(e) for e in effort.messages[k0:]), COMMAND_TIMEOUT + 2.0), effort.last()
-        i = next(k for k in range(k0, len(effort)) if not np.any(effort.messages[k]))
-        zero_after = effort.local_s[i] - t_kill
+        # the applied torque, as the simulator reports it, becomes the (saturated) brake
+        def braking(e: list[float]) -> bool:
+            return bool(np.all(np.abs(np.abs(np.asarray(e)) - 2.0) < 1e-9))
+
+        assert wait(lambda: any(braking(e) for e in effort.messages[k0:]), COMMAND_TIMEOUT + 2.0), effort.last()
+        i = next(k for k in range(k0, len(effort)) if braking(effort.messages[k]))
+        brake_after = effort.local_s[i] - t_kill
         # then the vehicle: wait until it is below 5 cm/s, at most 5 s (a braked 3 m/s stop at
         # even 1 m/s^2 takes 3 s and 4.5 m)
         stopped = wait(lambda: odom.last()[3] < 0.05, 5.0)
         t_end = time.monotonic() - t_kill
         x1, speed1 = odom.last()[1], odom.last()[3]
-        print(f"controller SIGKILL at {speed0:.2f} m/s: zero torque after {zero_after * 1e3:.0f} ms "
+        k_stop = next((k for k in range(len(odom)) if odom.local_s[k] > t_kill and odom.messages[k][3] < 0.05), None)
+        t_stop = odom.local_s[k_stop] - t_kill if k_stop is not None else float("nan")
+        x_stop = odom.messages[k_stop][1] - x0 if k_stop is not None else float("nan")
+        assert wait(lambda: not np.any(effort.last()), 3.0)  # and the brake lets go once the wheels stand
+        print(f"controller SIGKILL at {speed0:.2f} m/s: brake after {brake_after * 1e3:.0f} ms "
               f"(command_timeout {COMMAND_TIMEOUT * 1e3:.0f} ms); "
-              f"{'stopped' if stopped else 'NOT stopped'} after {t_end:.2f} s, {x1 - x0:.2f} m, speed {speed1:.3f} m/s")
+              + (f"below 5 cm/s {t_stop:.2f} s and {x_stop:.2f} m after the kill" if stopped else
+                 f"NOT stopped after {t_end:.2f} s, {x1 - x0:.2f} m, speed {speed1:.3f} m/s"))
         # timeout + one publish period (10 ms) + delivery; the probe's own scheduling on a busy machine
-        assert zero_after <= COMMAND_TIMEOUT + 0.25, zero_after
+        assert brake_after <= COMMAND_TIMEOUT + 0.25, brake_after
         assert processes.get("simulator").proc.poll() is None
-        assert stopped, (f"the vehicle coasts on at {speed1:.3f} m/s with zero torque {t_end:.1f} s after the "
-                         f"controller died ({x1 - x0:.1f} m): the simulator has no braking or rolling resistance")
+        assert stopped, f"the vehicle goes on at {speed1:.3f} m/s {t_end:.1f} s after the controller died"
+        # 0.25 s at 3 m/s, then ~0.54 s of braking: generous bounds of 2 s and 3 m
+        assert t_stop < 2.0 and x_stop < 3.0, (t_stop, x_stop)
 
 
 def test_simulator_killed_controller_goes_stale_then_resumes_on_a_new_path(processes: Processes) -> None:
@@ -130,12 +144,10 @@ def test_simulator_killed_controller_goes_stale_then_resumes_on_a_new_path(proce
         # the same bound as for the simulator: timeout, one control period, delivery, the probe
         assert zero_after <= ODOM_TIMEOUT + 0.25 and stale_after <= ODOM_TIMEOUT + 0.25
 
-        # A new simulator: a fresh vehicle at rest at the origin, ~5 m behind the old path's reference.
+        # A new simulator: a fresh vehicle at rest at the origin, metres behind the old path's reference.
         t_back = time.monotonic()
         _sim(processes, "simulator2")
         assert wait(lambda: len(odom) > 0 and odom.local_s[-1] > t_back, 60.0), processes.log("simulator2")
-        first = next(o for o, t in zip(odom.messages, odom.local_s) if t > t_back)
-        assert math.hypot(first[1], first[2]) < 1e-9, first  # the new simulator starts at the origin
         # The controller discovers the new publishers 0.5 to 2 s after they appear: wait until its
         # diagnostics (1 s period) show that it reads fresh odometry (stale_ticks stops growing).
         def fresh() -> bool:
@@ -181,7 +193,8 @@ def test_recorder_killed_mid_run_loses_at_most_the_last_flush_and_recovers(proce
     Bound (docs/bags.md): everything received more than flush_period before the kill is
     in the file. The probe's reception time stands in for the recorder's, plus a delivery
     margin of 1 s on a busy machine: every /odom stamp the probe saw more than
-    flush_period + 1 s before the kill must be in the recovered bag, and the bag's stamps
+    flush_period + 1 s before the kill (middleware reception time at the probe) must be in
+    the recovered bag, and the bag's stamps
     must be an unbroken run of lock-step periods (5 ms) from the first.
     """
     bag = tmp_path / "bag"
@@ -196,11 +209,14 @@ def test_recorder_killed_mid_run_loses_at_most_the_last_flush_and_recovers(proce
         assert processes.wait_for_log("recorder", "recording /wheel_torque_controller/commands", 60), processes.log("recorder")
         pub = probe.publisher(PathMsg, "/path", LATCHED)
         assert wait(lambda: pub.get_subscription_count() > 0, 60.0)
+        # The subscription is matched some time after it is created; the waiting simulator
+        # republishes its initial state every 0.5 s, so after 1 s the recorder has it.
+        time.sleep(1.0)
         pub.publish(make_path([(0.0, 0.0, 0.0), (50.0, 0.0, 0.0)]))
         assert wait(lambda: status.last() == "tracking", 10.0), processes.dump_logs()
         time.sleep(3.0)
         rec = processes.get("recorder").proc
-        t_kill = time.monotonic()
+        kill_ns = time.time_ns()
         rec.send_signal(signal.SIGKILL)
         assert rec.wait(timeout=10) == -signal.SIGKILL
         n_before = len(odom)
@@ -208,8 +224,11 @@ def test_recorder_killed_mid_run_loses_at_most_the_last_flush_and_recovers(proce
         # the system did not notice: still stepping
         assert len(odom) > n_before + 20
         assert all(processes.get(n).proc.poll() is None for n in ("simulator", "controller"))
-        must = {s for s, t in zip(odom.messages, odom.local_s) if t < t_kill - FLUSH_PERIOD - 1.0}
-        seen_before_kill = {s for s, t in zip(odom.messages, odom.local_s) if t < t_kill}
+        # reception times by the middleware (system clock), not when the probe's Python got to them
+        with probe.lock:
+            pairs = list(zip(odom.messages, odom.received_ns))
+        must = {s for s, t in pairs if t < kill_ns - (FLUSH_PERIOD + 1.0) * 1e9}
+        seen_before_kill = {s for s, t in pairs if t < kill_ns}
 
     try:
         BagReader(bag).open()

@@ -178,10 +178,10 @@ def test_joint_states_are_matched_by_name(ctl: Ctl, order: str) -> None:
                [9.0, *vel[:6], -9.0, *vel[6:]])
     t = time.monotonic()
     ctl.vehicle.set(names=new[0], position=new[1], velocity=new[2])
-    time.sleep(0.5)
-    cmds = ctl.commands_since(t)
-    assert len(cmds) > 20
-    np.testing.assert_allclose(cmds[-20:], np.tile(ctl.tau_ref, (20, 1)), rtol=1e-9, atol=1e-12)
+    time.sleep(1.0)
+    cmds = ctl.commands_since(t + 0.2)  # the new message order has reached the controller
+    assert len(cmds) > 10
+    np.testing.assert_allclose(cmds, np.tile(ctl.tau_ref, (len(cmds), 1)), rtol=1e-9, atol=1e-12)
     ctl.restore()
 
 
