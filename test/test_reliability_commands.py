@@ -85,18 +85,21 @@ class Sim:
         assert future.result().success
         assert self.wait_effort([0.0] * 8, 5.0)
 
-    def wait_braked_then_zero(self, t: float, timeout: float = 8.0) -> tuple[float, float]:
-        """After ``t``: efforts follow the brake law until they are all zero; returns (t_brake, t_zero) [s after t]."""
+    def wait_braked_then_zero(self, t_ns: int, timeout: float = 8.0) -> tuple[float, float]:
+        """After ``t_ns`` (system clock): efforts follow the brake law until they are all zero.
+
+        Returns (t_brake, t_zero) [s after t_ns], from the middleware reception times.
+        """
         assert self.wait_effort([0.0] * 8, timeout), self.joints.last()
         t_brake = t_zero = None
         with self.probe.lock:
-            samples = [(ts, e, w) for (e, w), ts in zip(self.joints.messages, self.joints.local_s) if ts >= t]
-        for ts, e, w in samples:
+            samples = self.joints.received_after(t_ns)
+        for ts, (e, w) in samples:
             e, w = np.asarray(e), np.asarray(w)
             if t_brake is None and _is_brake(e, w):
-                t_brake = ts - t
+                t_brake = (ts - t_ns) * 1e-9
             if t_zero is None and not np.any(e):
-                t_zero = ts - t
+                t_zero = (ts - t_ns) * 1e-9
         assert t_zero is not None
         return (t_zero if t_brake is None else t_brake), t_zero
 
@@ -181,10 +184,11 @@ def test_torque_command_of_wrong_length_is_rejected_and_counted(sim: Sim, length
     before = sim.counters()["commands_rejected_length"]
     warned = sim.log().count(f"expected 8 torques, got {length}")
     t = time.monotonic()
+    t_ns = time.time_ns()
     sim.set_command([5.0] * length)
     # The rejected commands do not refresh the timeout: the last good one ends after 0.25 s,
     # then the brake, then zero.
-    t_brake, _ = sim.wait_braked_then_zero(t)
+    t_brake, _ = sim.wait_braked_then_zero(t_ns)
     assert t_brake <= COMMAND_TIMEOUT + 0.25, t_brake
     efforts = sim.effort_since(t)
     assert not np.any(efforts == 5.0)  # never applied
@@ -200,10 +204,11 @@ def test_non_finite_torque_command_is_rejected_and_counted(sim: Sim, bad: float)
     _diag_last(sim)
     before = sim.counters()["commands_rejected_nonfinite"]
     t = time.monotonic()
+    t_ns = time.time_ns()
     cmd = [3.0] * 8
     cmd[5] = bad
     sim.set_command(cmd)
-    t_brake, _ = sim.wait_braked_then_zero(t)
+    t_brake, _ = sim.wait_braked_then_zero(t_ns)
     assert t_brake <= COMMAND_TIMEOUT + 0.25, t_brake
     efforts = sim.effort_since(t)
     assert np.isfinite(efforts).all() and not np.any(efforts == 3.0)
@@ -238,7 +243,7 @@ def test_no_torque_command_times_out_to_the_brake_then_zero(sim: Sim) -> None:
     timeouts = sim.counters()["command_timeouts"]
     time.sleep(0.2)
     sim.set_command(None)
-    t_stop = time.monotonic()  # the last command went out at most one timer period (0.02 s) before
+    t_stop = time.time_ns()  # the last command went out at most one timer period (0.02 s) before
     speed0 = sim.odom_speed()
     t_brake, t_zero = sim.wait_braked_then_zero(t_stop)
     print(f"no command: brake {t_brake * 1e3:.0f} ms after the last command (command_timeout 250 ms), "
@@ -270,7 +275,7 @@ def test_burst_of_commands_far_faster_than_physics(sim: Sim) -> None:
     burst = time.monotonic() - t0
     last = [(n - 1) * 1e-3] * 8
     assert sim.wait_effort(last, timeout=2.0), sim.joints.last()
-    sim.wait_braked_then_zero(time.monotonic())
+    sim.wait_braked_then_zero(time.time_ns())
     time.sleep(0.3)
     got = sim.counters()["commands_accepted"] - accepted
     gaps = np.diff(np.array(sim.odom.received_ns[k_odom:])) * 1e-9

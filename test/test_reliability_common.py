@@ -61,6 +61,14 @@ class Received:
         """Messages whose callback ran at or after ``t_monotonic``."""
         return [m for m, t in zip(self.messages, self.local_s) if t >= t_monotonic]
 
+    def received_after(self, t_ns: int) -> list[tuple[int, Any]]:
+        """(reception time [ns], message) of the messages the middleware received at or after ``t_ns``.
+
+        Latencies are measured with these times (system clock, taken when the message
+        arrived), not with the callback times, which lag when the probe's Python is busy.
+        """
+        return [(t, m) for m, t in zip(list(self.messages), list(self.received_ns)) if t >= t_ns]
+
 
 class Probe:
     """A test-side rclpy node on its own context, spun in a thread; ``close()`` ends it."""

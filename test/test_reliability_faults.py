@@ -64,7 +64,7 @@ def _line(length: float, speed: float, n: int = 11) -> PathMsg:
     return make_path([(x, 0.0, 0.0) for x in xs], stamps_s=xs / speed)
 
 
-def test_controller_killed_at_speed_zero_torque_within_the_timeout_and_the_vehicle_stops(processes: Processes) -> None:
+def test_controller_killed_at_speed_brakes_within_the_timeout_and_the_vehicle_stops(processes: Processes) -> None:
     _sim(processes)
     _ctl(processes, "controller", "-p", "max_accel:=3.0")
     with Probe("kill_controller_probe") as probe:
@@ -81,24 +81,25 @@ def test_controller_killed_at_speed_zero_torque_within_the_timeout_and_the_vehic
         ctl = processes.get("controller").proc
         k0 = len(effort)
         t_kill = time.monotonic()
+        kill_ns = time.time_ns()
         ctl.send_signal(signal.SIGKILL)
         assert ctl.wait(timeout=10) == -signal.SIGKILL
-        x0, speed0 = odom.last()[1], odom.last()[3]
+        before = [o for t, o in zip(odom.received_ns, odom.messages) if t < kill_ns]
+        x0, speed0 = before[-1][1], before[-1][3]  # the last state received before the kill
         # the applied torque, as the simulator reports it, becomes the (saturated) brake
         def braking(e: list[float]) -> bool:
             return bool(np.all(np.abs(np.abs(np.asarray(e)) - 2.0) < 1e-9))
 
         assert wait(lambda: any(braking(e) for e in effort.messages[k0:]), COMMAND_TIMEOUT + 2.0), effort.last()
-        i = next(k for k in range(k0, len(effort)) if braking(effort.messages[k]))
-        brake_after = effort.local_s[i] - t_kill
+        brake_after = next((t - kill_ns) * 1e-9 for t, e in effort.received_after(kill_ns) if braking(e))
         # then the vehicle: wait until it is below 5 cm/s, at most 5 s (a braked 3 m/s stop at
         # even 1 m/s^2 takes 3 s and 4.5 m)
         stopped = wait(lambda: odom.last()[3] < 0.05, 5.0)
         t_end = time.monotonic() - t_kill
         x1, speed1 = odom.last()[1], odom.last()[3]
-        k_stop = next((k for k in range(len(odom)) if odom.local_s[k] > t_kill and odom.messages[k][3] < 0.05), None)
-        t_stop = odom.local_s[k_stop] - t_kill if k_stop is not None else float("nan")
-        x_stop = odom.messages[k_stop][1] - x0 if k_stop is not None else float("nan")
+        first_stop = next(((t, o) for t, o in odom.received_after(kill_ns) if o[3] < 0.05), None)
+        t_stop = (first_stop[0] - kill_ns) * 1e-9 if first_stop else float("nan")
+        x_stop = first_stop[1][1] - x0 if first_stop else float("nan")
         assert wait(lambda: not np.any(effort.last()), 3.0)  # and the brake lets go once the wheels stand
         print(f"controller SIGKILL at {speed0:.2f} m/s: brake after {brake_after * 1e3:.0f} ms "
               f"(command_timeout {COMMAND_TIMEOUT * 1e3:.0f} ms); "
@@ -127,14 +128,13 @@ def test_simulator_killed_controller_goes_stale_then_resumes_on_a_new_path(proce
         assert wait(lambda: odom.last()[3] > 0.5, 10.0)
         sim = processes.get("simulator1").proc
         t_kill = time.monotonic()
+        kill_ns = time.time_ns()
         sim.send_signal(signal.SIGKILL)
         assert sim.wait(timeout=10) == -signal.SIGKILL
         assert wait(lambda: status.last() == "stale_odometry", 5.0), (status.messages, processes.log("controller")[-1500:])
-        i = status.messages.index("stale_odometry", max(0, len(status) - 3))
-        stale_after = status.local_s[i] - t_kill
+        stale_after = next((t - kill_ns) * 1e-9 for t, st in status.received_after(kill_ns) if st == "stale_odometry")
         assert wait(lambda: cmds.last() is not None and not np.any(cmds.last()), 2.0)
-        j = next(k for k in range(len(cmds)) if cmds.local_s[k] >= t_kill and not np.any(cmds.messages[k]))
-        zero_after = cmds.local_s[j] - t_kill
+        zero_after = next((t - kill_ns) * 1e-9 for t, c in cmds.received_after(kill_ns) if not np.any(c))
         time.sleep(0.5)
         assert all(not np.any(c) for c in cmds.since(t_kill + zero_after + 0.05))  # zero from then on
         assert processes.get("controller").proc.poll() is None
