@@ -27,18 +27,16 @@ import pytest
 from conftest import CONFIG, Processes, executable
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
-from nav_msgs.msg import Path as PathMsg
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, String
+from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
-from test_reliability_common import LATCHED, FakeVehicle, Probe, diagnostic_values, joint_names, make_path, wait
+from test_reliability_common import Probe, diagnostic_values, wait
 
 N_CASTERS = 4
 TORQUE_LIMIT = 100.0  # [N m] the simulator's default torque_limit
 BRAKE_TORQUE = 2.0  # [N m] the simulator's default brake_torque
 BRAKE_GAIN = 1.0  # [N m s/rad] the simulator's default brake_gain
 COMMAND_TIMEOUT = 0.25  # [s] the simulator's default command_timeout
-ODOM_TIMEOUT = 0.25  # [s] the controller's default odom_timeout
 
 
 def _group(tmp_path_factory: pytest.TempPathFactory, name: str) -> Processes:
@@ -151,7 +149,6 @@ def sim(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Sim]:
                 pub.publish(msg)
 
         probe.timer(0.02, tick)
-        diag.messages  # noqa: B018
         ok = wait(lambda: len(joints) > 20 and pub.get_subscription_count() > 0 and s.counters()
                   and reset_client.service_is_ready(), 60.0)
         assert ok, group.dump_logs()

@@ -19,16 +19,11 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 from conftest import CONFIG, Processes, executable
-from diagnostic_msgs.msg import DiagnosticArray
-from nav_msgs.msg import Odometry
 from nav_msgs.msg import Path as PathMsg
-from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
-from test_reliability_common import LATCHED, FakeVehicle, Probe, diagnostic_values, joint_names, make_path, wait
+from test_reliability_common import LATCHED, FakeVehicle, Probe, joint_names, make_path, wait
 
 N_CASTERS = 4
-TORQUE_LIMIT = 100.0  # [N m] the simulator's default torque_limit
-COMMAND_TIMEOUT = 0.25  # [s] the simulator's default command_timeout
 ODOM_TIMEOUT = 0.25  # [s] the controller's default odom_timeout
 
 

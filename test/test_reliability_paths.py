@@ -27,7 +27,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import CONFIG, Processes, executable
-from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from nav_msgs.msg import Path as PathMsg
 from std_msgs.msg import Float64MultiArray, String
