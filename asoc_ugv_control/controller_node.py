@@ -324,6 +324,16 @@ class ControllerNode(Node):
             self._stale_ticks += 1
             if self._active():
                 self.get_logger().warning(f"zero torque: {why}", throttle_duration_sec=2.0)
+                if self._trajectory is not None and self._pending is None:
+                    # The reference runs on in time while the vehicle is not controlled: resuming
+                    # it later would pull the vehicle towards a point metres away. Abort the path;
+                    # when the state returns, hold the pose the vehicle is at until a new path.
+                    self._trajectory = None
+                    self._hold = None
+                    self._pending = (np.empty((0, 3)), np.empty(0))
+                    self._base_status = "idle"
+                    self.get_logger().error("path aborted: no valid state while tracking; "
+                                            "the vehicle will hold its pose until a new path comes")
                 self._set_status("stale_odometry")
             return None
         p = odom.pose.pose.position  # type: ignore[union-attr]
