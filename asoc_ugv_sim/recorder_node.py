@@ -23,6 +23,7 @@ import argparse
 import importlib
 import os
 import re
+import signal
 import socket
 import sys
 import threading
@@ -43,7 +44,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
-from .bag import BagError, BagWriter, UnknownMessageTypeError, message_definition, recover_bag
+from .bag import BagError, BagWriteError, BagWriter, UnknownMessageTypeError, message_definition, recover_bag
 from .ros_params import freeze_startup_objects
 
 __all__ = ["RecorderConfig", "RecorderNode", "main", "to_bag_qos"]
@@ -180,7 +181,8 @@ class RecorderNode(Node):
         self._received = 0
         self._last_status = (time.monotonic(), 0)
         self._lock = threading.Lock()  # the writer: the take thread writes, the timers flush
-        self._taker = _TakeThread(self.context, self.writer, self._lock, self.get_logger())
+        self.write_error: BagWriteError | None = None  # the bag could not be written: stop, exit 1
+        self._taker = _TakeThread(self.context, self.writer, self._lock, self.get_logger(), self._fail)
         self._taker.start()
         self._discover()
         self.create_timer(cfg.discovery_period, self._discover)
@@ -297,9 +299,24 @@ class RecorderNode(Node):
     # -- timers
 
     def _flush(self) -> None:
-        with self._lock:
-            if self.writer.is_open:
-                self.writer.flush()
+        try:
+            with self._lock:
+                if self.writer.is_open:
+                    self.writer.flush()
+        except BagWriteError as exc:
+            self._fail(exc)
+
+    def _fail(self, exc: BagWriteError) -> None:
+        """The bag cannot be written (disk full, file too large): stop recording, exit 1.
+
+        Called from the executor or the take thread. Shutting the context down ends the
+        spin; ``main`` then closes what can be closed and reports the error.
+        """
+        if self.write_error is not None:
+            return
+        self.write_error = exc
+        self.get_logger().error(f"recording stopped: {exc}")
+        rclpy.try_shutdown(context=self.context)
 
     def _status(self) -> None:
         now = time.monotonic()
@@ -349,7 +366,9 @@ class _TakeThread:
     The executor keeps the timers (discovery, flush, status) and the node's services.
     """
 
-    def __init__(self, context: Any, writer: BagWriter, lock: threading.Lock, logger: Any) -> None:
+    def __init__(self, context: Any, writer: BagWriter, lock: threading.Lock, logger: Any,
+                 on_write_error: Any) -> None:
+        self._on_write_error = on_write_error
         self._context = context
         self._writer = writer
         self._lock = lock
@@ -377,6 +396,8 @@ class _TakeThread:
     def _run(self) -> None:
         try:
             self._loop()
+        except BagWriteError as exc:
+            self._on_write_error(exc)
         except Exception as exc:  # noqa: BLE001  (rcl errors once the context is shut down)
             if not self._stopping and self._context.ok():
                 self._logger.error(f"take thread failed: {type(exc).__name__}: {exc}")
@@ -511,8 +532,12 @@ def main(args: list[str] | None = None) -> int:
     if opts.recover is not None:
         return _recover(opts.recover)
 
+    # With a file size limit (RLIMIT_FSIZE) the kernel would kill the process with SIGXFSZ;
+    # ignored, the write fails with EFBIG and the recorder closes what it can and says why.
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
     rclpy.init(args=["recorder", *ros_args])
     node = None
+    code = 0
     try:
         try:
             node = RecorderNode(_overrides(opts))
@@ -530,10 +555,16 @@ def main(args: list[str] | None = None) -> int:
             pass
     finally:
         if node is not None:
-            node.close()
+            try:
+                node.close()
+            except BagWriteError as exc:
+                node.write_error = node.write_error or exc
+            if node.write_error is not None:
+                print(f"recorder: {node.write_error}", file=sys.stderr, flush=True)
+                code = 1
             node.destroy_node()
         rclpy.try_shutdown()
-    return 0
+    return code
 
 
 if __name__ == "__main__":
