@@ -5,7 +5,9 @@ process is the vehicle (``FakeVehicle``: /odom and /joint_states at 100 Hz, at r
 stamped now). The controller is given a one-pose path at the origin while the vehicle
 stands 3.6 cm away (within the start tolerance, so the path is taken as it is): the
 reference is constant, so is the torque ``tau_ref`` it commands, and a fault shows as a
-departure from ``tau_ref``.
+departure from ``tau_ref``. A fault that makes the state invalid aborts the path (the
+controller then holds the pose the vehicle is at, docs/ros_interface.md), so each test
+ends by sending the path again and finding ``tau_ref`` back.
 """
 
 from __future__ import annotations
@@ -46,6 +48,7 @@ class Ctl:
     vehicle: FakeVehicle
     commands: object
     status: object
+    path_pub: object
     tau_ref: np.ndarray
 
     def log(self) -> str:
@@ -71,7 +74,14 @@ class Ctl:
         return wait(ok, timeout)
 
     def restore(self) -> None:
+        """Good state again, the path sent again: the controller commands ``tau_ref``."""
         self.good()
+        time.sleep(0.1)
+        t = time.monotonic()
+        self.path_pub.publish(make_path([(0.0, 0.0, 0.0)]))
+        assert wait(lambda: "complete" in self.status.since(t) or (self.status.last() == "complete"
+                                                                   and self.wait_torque(self.tau_ref, 0.1)), 10.0), \
+            (self.status.messages[-3:], self.log()[-1500:])
         assert self.wait_torque(self.tau_ref), (self.commands.last(), self.tau_ref)
         assert self.alive()
 
@@ -97,7 +107,7 @@ def ctl(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Ctl]:
         assert wait(lambda: status.last() == "complete", 10.0), group.dump_logs()
         time.sleep(0.2)
         tau_ref = np.array(commands.last())
-        c = Ctl(group, probe, vehicle, commands, status, tau_ref)
+        c = Ctl(group, probe, vehicle, commands, status, path_pub, tau_ref)
         assert np.abs(tau_ref).max() > 1e-3, tau_ref  # the hold on a 3.6 cm error needs torque
         assert c.wait_torque(tau_ref, 2.0)  # and it is constant
         yield c
@@ -132,7 +142,6 @@ def test_stale_odometry_means_zero_torque_and_stale_status(ctl: Ctl) -> None:
     assert "s old (> odom_timeout 0.25 s)" in ctl.log()
     assert all(np.array_equal(c, ctl.tau_ref) or not np.any(c) for c in ctl.commands_since(t))
     ctl.restore()
-    assert wait(lambda: ctl.status.last() == "complete", 5.0)  # back to what it was doing
 
 
 @pytest.mark.parametrize("where", ["position", "twist", "quaternion", "joint_position", "joint_velocity"])
