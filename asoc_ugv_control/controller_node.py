@@ -193,12 +193,15 @@ class ControllerNode(Node):
         self._errors = 0
 
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        # Publishers keep 100 samples so that a slow reader (a recorder on a loaded machine,
+        # lock-step at several hundred commands/s) loses nothing; subscriptions keep 10.
+        out = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self._pub_cmd = self.create_publisher(Float64MultiArray, "wheel_torque_controller/commands", qos)
-        self._pub_ref = self.create_publisher(Odometry, "~/reference", qos)
-        self._pub_err = self.create_publisher(Vector3Stamped, "~/tracking_error", qos)
+        self._pub_cmd = self.create_publisher(Float64MultiArray, "wheel_torque_controller/commands", out)
+        self._pub_ref = self.create_publisher(Odometry, "~/reference", out)
+        self._pub_err = self.create_publisher(Vector3Stamped, "~/tracking_error", out)
         self._pub_status = self.create_publisher(String, "~/status", latched)
-        self._pub_diag = self.create_publisher(DiagnosticArray, "diagnostics", qos)
+        self._pub_diag = self.create_publisher(DiagnosticArray, "diagnostics", out)
         # Raw: decode_path reads the poses straight into arrays (rclpy's own conversion of a
         # 10^5-pose path into Python objects would stall the control loop for seconds).
         self.create_subscription(Path, "path", self._on_path, latched, raw=True)

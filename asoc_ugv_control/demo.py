@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import os
 import shutil
+import signal
 import sys
 import time
 from datetime import datetime, timezone
@@ -228,8 +229,15 @@ def _check_alive(group: ProcessGroup) -> None:
         raise _RunError(f"{m.name} exited with code {m.returncode}:\n{m.log(3000)}")
 
 
+def _exit_on_signal(signum: int, frame: object) -> None:
+    # SIGTERM/SIGHUP unwind like an error, so that every started process is stopped.
+    raise SystemExit(f"run_demo: stopped by signal {signum}")
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    signal.signal(signal.SIGTERM, _exit_on_signal)
+    signal.signal(signal.SIGHUP, _exit_on_signal)
     params = args.params or _default_config()
     if not params.exists():
         print(f"run_demo: params file {params} does not exist", file=sys.stderr)

@@ -357,11 +357,15 @@ class SimulatorNode(Node):
 
         # messages, built once and refilled
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        self._pub_odom = self.create_publisher(Odometry, "odom", qos)
-        self._pub_wheel_odom = self.create_publisher(Odometry, "wheel_odom", qos)
-        self._pub_joints = self.create_publisher(JointState, "joint_states", qos)
-        self._pub_diag = self.create_publisher(DiagnosticArray, "diagnostics", qos)
-        self._pub_clock = self.create_publisher(Clock, "/clock", qos) if self._sim_stamps else None
+        # Publishers keep 100 samples: a reliable KEEP_LAST writer drops what a slow reader (a
+        # recorder on a loaded machine, lock-step at several hundred states/s) has not
+        # acknowledged yet; 10 is 10 ms of lock-step output.
+        out = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        self._pub_odom = self.create_publisher(Odometry, "odom", out)
+        self._pub_wheel_odom = self.create_publisher(Odometry, "wheel_odom", out)
+        self._pub_joints = self.create_publisher(JointState, "joint_states", out)
+        self._pub_diag = self.create_publisher(DiagnosticArray, "diagnostics", out)
+        self._pub_clock = self.create_publisher(Clock, "/clock", out) if self._sim_stamps else None
         self._odom_msg = self._make_odom()
         self._wheel_odom_msg = self._make_odom()
         self._joint_msg = JointState()

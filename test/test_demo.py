@@ -43,13 +43,19 @@ def _our_children() -> set[int]:
 def test_run_demo_drives_the_step_path_and_reports_metrics_within_readme_bounds(tmp_path: Path) -> None:
     before = _our_children()
     out = tmp_path / "demo"
-    proc = subprocess.run(  # noqa: S603
+    demo = subprocess.Popen(  # noqa: S603
         [executable("run_demo"), "--out", str(out), "--domain-id", str(DOMAIN_ID)],
-        capture_output=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
         text=True,
-        timeout=240,
-        check=False,
     )
+    try:
+        stdout, stderr = demo.communicate(timeout=240)
+    except subprocess.TimeoutExpired:
+        demo.terminate()  # run_demo stops every process it started on SIGTERM
+        stdout, stderr = demo.communicate(timeout=60)
+        raise AssertionError(f"run_demo did not finish in 240 s:\n{stdout[-3000:]}{stderr[-3000:]}") from None
+    proc = subprocess.CompletedProcess(demo.args, demo.returncode, stdout, stderr)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     assert "path complete" in proc.stdout
     (run_dir,) = out.iterdir()
@@ -126,3 +132,30 @@ def test_setup_with_a_broken_environment_says_how_to_fix_it(tmp_path: Path) -> N
     )
     assert proc.returncode == 3
     assert "broken" in proc.stderr and "remove .venv" in proc.stderr
+
+
+def test_run_demo_stopped_by_sigterm_leaves_no_process_behind(tmp_path: Path) -> None:
+    # A user's Ctrl-C or a CI timeout must not leave a simulator, controller or recorder
+    # running on the domain (they are in sessions of their own, so the signal to run_demo
+    # does not reach them by itself).
+    import signal  # noqa: PLC0415
+    import time  # noqa: PLC0415
+
+    demo = subprocess.Popen(  # noqa: S603
+        [executable("run_demo"), "--out", str(tmp_path / "demo"), "--domain-id", str(DOMAIN_ID)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    parent = psutil.Process(demo.pid)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and len(parent.children(recursive=True)) < 3:
+        time.sleep(0.2)
+    children = parent.children(recursive=True)
+    assert len(children) >= 3, children  # recorder, simulator, controller are up
+    demo.send_signal(signal.SIGTERM)
+    out, _ = demo.communicate(timeout=60)
+    assert demo.returncode == 1, out
+    assert "stopped by signal" in out
+    gone, alive = psutil.wait_procs(children, timeout=20)
+    assert not alive, alive
