@@ -519,12 +519,15 @@ def test_controller_stale_odometry_rejections_and_empty_path(processes: Processe
         assert obs.last("/wheel_torque_controller/commands") == [0.0] * (2 * N)
         assert "zero torque: odometry or joint states" in processes.log("controller")
 
-        # It comes back, 0.4 m along: tracking again. Then an empty path: hold where it is (idle).
+        # It comes back, 0.4 m along. The path was aborted when the state went stale (its
+        # reference ran on without the vehicle): the controller holds where the vehicle is
+        # (idle) instead of resuming. An empty path then also holds where it is (idle).
         pose[0] = 0.4
         feeding.set()
         feeder = threading.Thread(target=feed, daemon=True)
         feeder.start()
-        assert wait(lambda: obs.last("/controller/status") == "tracking", 10.0), obs.last("/controller/status")
+        assert wait(lambda: obs.last("/controller/status") == "idle", 10.0), obs.last("/controller/status")
+        assert "path aborted" in processes.log("controller")
         path_pub.publish(_path_msg("odom", []))
         assert wait(lambda: obs.last("/controller/status") == "idle", 10.0), obs.last("/controller/status")
         time.sleep(0.2)
