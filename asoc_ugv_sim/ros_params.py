@@ -706,10 +706,7 @@ def run_node(
             wake.append(node.create_guard_condition(lambda: None))
         freeze_startup_objects()
         try:
-            if events:
-                _spin_events(node, stop)
-            else:
-                rclpy.spin_until_future_complete(node, stop)
+            _spin_events(node, stop, events=events)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         on_exit = getattr(node, "on_exit", None)
@@ -747,16 +744,20 @@ def executor_kind() -> str:
     return kind
 
 
-def _spin_events(node: Any, stop: Any) -> None:
-    """Spin ``node`` with rclpy's ``EventsExecutor`` until ``stop`` is done or the context ends.
+def _spin_events(node: Any, stop: Any, *, events: bool = True) -> None:
+    """Spin ``node`` until ``stop`` is done or the context ends.
 
-    Driven by ``spin_once`` with a 0.1 s timeout: in the Jazzy wheels the executor's own
-    ``spin()``/``spin_until_future_complete()`` busy-wait and do not see signals.
+    With rclpy's ``EventsExecutor`` (``events``) or a ``SingleThreadedExecutor``, driven by
+    ``spin_once`` with a 0.1 s timeout either way: in the Jazzy wheels the events executor's
+    own ``spin()``/``spin_until_future_complete()`` busy-wait and do not see signals, and
+    ``spin_until_future_complete`` of the single-threaded one adds a done-callback to the
+    future at every spin (ros2/rclpy#1371: memory grows by ~700 B per control step).
     """
     import rclpy  # noqa: PLC0415
+    from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415
     from rclpy.experimental import EventsExecutor  # noqa: PLC0415
 
-    executor = EventsExecutor(context=node.context)
+    executor = (EventsExecutor if events else SingleThreadedExecutor)(context=node.context)
     executor.add_node(node)
     try:
         while rclpy.ok(context=node.context) and not stop.done():
