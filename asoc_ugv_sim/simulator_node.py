@@ -64,6 +64,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
+from ._kernels import _solve3_sym
 from .model import AsocModel, wrap_angle
 from .params import ParameterError, VehicleParams
 from .ros_params import config_help, declare_config, declare_vehicle_params, ns_to_stamp, param, run_node, vehicle_help
@@ -233,19 +234,10 @@ def _odometry_step(pose, vel, dtheta, sw0, sw1, dt, px, py, r, hl):  # noqa: ANN
             b0 += m0 * w
             b1 += m1 * w
             b2 += m2 * w
-    c00 = a11 * a22 - a12 * a12
-    c01 = a02 * a12 - a01 * a22
-    c02 = a01 * a12 - a02 * a11
-    c11 = a00 * a22 - a02 * a02
-    c12 = a01 * a02 - a00 * a12
-    c22 = a00 * a11 - a01 * a01
-    inv_det = 1.0 / (a00 * c00 + a01 * c01 + a02 * c02)
-    vx = (c00 * b0 + c01 * b1 + c02 * b2) * inv_det
-    vy = (c01 * b0 + c11 * b1 + c12 * b2) * inv_det
-    wz = (c02 * b0 + c12 * b1 + c22 * b2) * inv_det
-    vel[0] = vx
-    vel[1] = vy
-    vel[2] = wz
+    _solve3_sym(a00, a01, a02, a11, a12, a22, b0, b1, b2, vel)  # normal equations, SPD
+    vx = vel[0]
+    vy = vel[1]
+    wz = vel[2]
     dphi = wz * dt
     heading = pose[2] + 0.5 * dphi
     ch = math.cos(heading)
