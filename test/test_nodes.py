@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 import pytest
 import rclpy
-from conftest import CONFIG, Processes, executable
+from conftest import CONFIG, Processes, executable, wait_until
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, Vector3Stamped
 from nav_msgs.msg import Odometry, Path
@@ -182,12 +182,7 @@ def observer() -> Any:
 
 
 def wait(predicate: Callable[[], bool], timeout: float, period: float = 0.02) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(period)
-    return predicate()
+    return wait_until(predicate, timeout, period)
 
 
 def assert_alive(processes: Processes, *names: str) -> None:
