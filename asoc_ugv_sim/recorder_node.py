@@ -34,7 +34,6 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import ParameterException
 from rclpy.guard_condition import GuardCondition
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
@@ -45,7 +44,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
 from .bag import BagError, BagWriteError, BagWriter, UnknownMessageTypeError, message_definition, recover_bag
-from .ros_params import freeze_startup_objects
+from .ros_params import float_range, freeze_startup_objects, int_range, read_only_descriptor
 
 __all__ = ["RecorderConfig", "RecorderNode", "main", "to_bag_qos"]
 
@@ -201,15 +200,7 @@ class RecorderNode(Node):
             raise SystemExit(f"recorder: {exc}") from None
 
     def _declare_and_validate(self) -> RecorderConfig:
-        def desc(text: str, **kw: Any) -> ParameterDescriptor:
-            return ParameterDescriptor(description=text, read_only=True, **kw)
-
-        def frange(lo: float, hi: float) -> list[FloatingPointRange]:
-            return [FloatingPointRange(from_value=lo, to_value=hi)]
-
-        def irange(lo: int, hi: int) -> list[IntegerRange]:
-            return [IntegerRange(from_value=lo, to_value=hi)]
-
+        desc, frange, irange = read_only_descriptor, float_range, int_range
         p = self.declare_parameter
         string_array = Parameter.Type.STRING_ARRAY
         values = {

@@ -30,7 +30,6 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
@@ -41,6 +40,7 @@ from rclpy.task import Future
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosReliability
 from rosgraph_msgs.msg import Clock
 
+from .ros_params import float_range, read_only_descriptor
 from .bag import BagEmptyError, BagError, BagMessage, BagReader
 
 __all__ = ["ReplayConfig", "ReplayNode", "main", "replay_qos"]
@@ -182,12 +182,7 @@ class ReplayNode(Node):
             raise SystemExit(f"replay: {exc}") from None
 
     def _declare_and_validate(self) -> ReplayConfig:
-        def desc(text: str, **kw: Any) -> ParameterDescriptor:
-            return ParameterDescriptor(description=text, read_only=True, **kw)
-
-        def frange(lo: float, hi: float) -> list[FloatingPointRange]:
-            return [FloatingPointRange(from_value=lo, to_value=hi)]
-
+        desc, frange = read_only_descriptor, float_range
         p = self.declare_parameter
         arr = Parameter.Type.STRING_ARRAY
         v = {

@@ -780,6 +780,21 @@ def freeze_startup_objects() -> int:
     return gc.get_freeze_count()
 
 
+def read_only_descriptor(text: str, **kw: Any) -> ParameterDescriptor:
+    """A read-only ``ParameterDescriptor`` (parameters are read once at start-up)."""
+    return ParameterDescriptor(description=text, read_only=True, **kw)
+
+
+def float_range(lo: float, hi: float) -> list[FloatingPointRange]:
+    """``floating_point_range`` of a descriptor: [lo, hi]."""
+    return [FloatingPointRange(from_value=lo, to_value=hi)]
+
+
+def int_range(lo: int, hi: int) -> list[IntegerRange]:
+    """``integer_range`` of a descriptor: [lo, hi]."""
+    return [IntegerRange(from_value=lo, to_value=hi)]
+
+
 #: The params files of the node being started by :func:`run_node` (file, section, values),
 #: checked for unknown keys by :func:`declare_vehicle_params` once the node has declared
 #: everything (both nodes declare their vehicle last), before it logs that it started.
