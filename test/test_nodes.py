@@ -225,7 +225,11 @@ def run_lockstep(processes: Processes, observer: Callable[[str], Observer], tag:
     sender = processes.start(f"send_path_{tag}", _send_path_argv())
     assert wait(lambda: obs.last("/controller/status") == "complete", 120.0), processes.dump_logs()
     t_complete = time.monotonic()
-    end_ns = obs.last("/odom")[0] + round(HOLD_AFTER * 1e9)
+    # The end of the recording, in simulated time: the path's duration (the simulation waited at
+    # t = 0 for the path, and the trajectory clock starts with the first command) plus the hold.
+    # Not the observer's last /odom at completion: its backlog can lag the status by seconds of
+    # simulated time on a loaded machine.
+    end_ns = round((step_trajectory().duration + HOLD_AFTER) / PERIOD) * round(PERIOD * 1e9)
     assert wait(lambda: obs.last("/odom")[0] >= end_ns, 60.0), processes.dump_logs()
     assert sender.wait(timeout=30) == 0, processes.log(f"send_path_{tag}")
     assert processes.stop(f"controller_{tag}") == 0
@@ -240,6 +244,17 @@ def run_lockstep(processes: Processes, observer: Callable[[str], Observer], tag:
     }
 
 
+def step_trajectory() -> Trajectory:
+    """The step path as the controller builds it: through the same Path conversions as send_path
+    and the controller (yaw via quaternion, stamps in integer nanoseconds) and with the same
+    trajectory options as the controller's parameters."""
+    poses = make_path("step", size=STEP["size"], steps=STEP["steps"])
+    stamps = timed_stamps(poses, STEP["speed"], 1.0)
+    msg = poses_to_path(poses, stamps, "odom", 1_234_567_890_123, Path, PoseStamped)
+    poses, stamps = path_to_poses(msg)
+    return Trajectory.from_poses(poses, stamps, corner="blend", max_accel=4.0, max_yaw_accel=4.0)
+
+
 def offline_run(t_end: float) -> np.ndarray:
     """The same closed loop without ROS: states (K, 6 + 3n) at t_k = k PERIOD.
 
@@ -250,11 +265,7 @@ def offline_run(t_end: float) -> np.ndarray:
     (zero-order hold); start at rest at the origin, casters at swivel 0; the
     trajectory time starts with the first command (t = 0).
     """
-    poses = make_path("step", size=STEP["size"], steps=STEP["steps"])
-    stamps = timed_stamps(poses, STEP["speed"], 1.0)
-    msg = poses_to_path(poses, stamps, "odom", 1_234_567_890_123, Path, PoseStamped)
-    poses, stamps = path_to_poses(msg)
-    traj = Trajectory.from_poses(poses, stamps, corner="blend", max_accel=4.0, max_yaw_accel=4.0)
+    traj = step_trajectory()
     plant = AsocModel(VEHICLE, "exact")
     ctrl = InverseDynamicsController(AsocModel(VEHICLE, "exact"), kp=3.0, kd=1.0)
     x = plant.initial_state()

@@ -32,7 +32,7 @@ SPACING_NS = 20_000_000  # recorded /odom spacing [ns]
 N = 100
 
 SUBSCRIBER = r'''
-import json, sys, time
+import faulthandler, json, sys, time
 import rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, DurabilityPolicy, ReliabilityPolicy
@@ -64,6 +64,9 @@ while time.monotonic() < deadline and not (len(got["odom"]) >= need and (not wan
 with open(out, "w") as f:
     json.dump(got, f)
 print("done", len(got["odom"]), flush=True)
+# The result is written; the test reads it on "done". Should the DDS teardown below ever hang,
+# say where and leave (the test's process group would kill it anyway).
+faulthandler.dump_traceback_later(15, exit=True)
 node.destroy_node()
 rclpy.shutdown()
 '''
@@ -94,14 +97,19 @@ def _wait(proc: subprocess.Popen[bytes], timeout: float) -> int:
         pytest.fail(f"{proc.args[0]} did not exit within {timeout} s")
 
 
+def _wait_done(processes: Processes, timeout: float) -> bool:
+    """The subscriber wrote its result file: it says "done" once the file is closed."""
+    return processes.wait_for_log("subscriber", "done", timeout)
+
+
 def test_replay_timing_order_qos_and_clock(processes: Processes, tmp_path: Path) -> None:
     bag = tmp_path / "bag"
     _write_bag(bag)
-    sub, out = _subscriber(processes, tmp_path, "/odom", N, want_late=True)
+    _, out = _subscriber(processes, tmp_path, "/odom", N, want_late=True)
     rep = processes.start("replay", [executable("replay"), str(bag), "--rate", "2", "--wait-for-subscribers", "--wait-timeout", "30"])
     assert _wait(rep, 90) == 0, processes.log("replay")
     assert f"replay finished: {N + 1} messages published" in processes.log("replay")
-    assert _wait(sub, 60) == 0, processes.log("subscriber")
+    assert _wait_done(processes, 60), processes.log("subscriber")
     got = json.loads(out.read_text())
 
     # Same messages, in order.
@@ -139,13 +147,13 @@ def test_replay_filter_remap_offset_loop(processes: Processes, tmp_path: Path) -
     bag = tmp_path / "bag"
     _write_bag(bag)
     need = 120
-    sub, out = _subscriber(processes, tmp_path, "/odom_replayed", need, want_late=False)
+    _, out = _subscriber(processes, tmp_path, "/odom_replayed", need, want_late=False)
     rep = processes.start(
         "replay",
         [executable("replay"), str(bag), "--topics", "/odom", "--remap", "/odom:=/odom_replayed", "--start", "1.0", "--loop", "--rate", "4",
          "--wait-for-subscribers", "--wait-timeout", "30", "--clock-rate", "0"],
     )
-    assert _wait(sub, 90) == 0, processes.log("subscriber")
+    assert _wait_done(processes, 90), processes.log("subscriber")
     assert rep.poll() is None  # looping: still running
     assert processes.stop("replay", signal.SIGINT) == 0, processes.log("replay")
     got = json.loads(out.read_text())
