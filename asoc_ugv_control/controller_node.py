@@ -115,6 +115,9 @@ class ControllerConfig:
     start_yaw_tolerance: float = param(0.1, "... or whose first heading differs by more than this", unit="rad",
                                        lo=0.0, hi=math.pi)
     odom_frame: str = param("odom", "frame of the odometry; paths in another frame are rejected")
+    history_depth: int = param(
+        1000, "samples each publisher keeps for a slow reader (reliable, keep-last): a reader (a recorder) may "
+        "fall this many commands behind before it loses one", lo=10, hi=100_000)
     diagnostics_period: float = param(1.0, "period of /diagnostics", unit="s", lo=0.1, hi=3600.0)
 
     def __post_init__(self) -> None:
@@ -193,9 +196,9 @@ class ControllerNode(Node):
         self._errors = 0
 
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        # Publishers keep 100 samples so that a slow reader (a recorder on a loaded machine,
-        # lock-step at several hundred commands/s) loses nothing; subscriptions keep 10.
-        out = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        # Publishers keep history_depth samples so that a slow reader (a recorder on a loaded
+        # machine, lock-step at several hundred commands/s) loses nothing; subscriptions keep 10.
+        out = QoSProfile(depth=cfg.history_depth, reliability=ReliabilityPolicy.RELIABLE)
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self._pub_cmd = self.create_publisher(Float64MultiArray, "wheel_torque_controller/commands", out)
         self._pub_ref = self.create_publisher(Odometry, "~/reference", out)

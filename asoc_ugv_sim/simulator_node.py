@@ -111,6 +111,10 @@ class SimulatorConfig:
                                   lo=-math.pi, hi=math.pi)
     discovery_period: float = param(0.5, "lockstep: republish the state this often while no command comes", unit="s",
                                     lo=0.01, hi=60.0)
+    history_depth: int = param(
+        1000, "samples each state publisher keeps for a slow reader (reliable, keep-last): a reader (a recorder) "
+        "may fall this many states behind before it loses one; 1000 is 1.5 s of lock-step at 650 states/s, "
+        "10 s at publish_rate 100 Hz", lo=10, hi=100_000)
     max_catchup: float = param(0.25, "wall/sim: most simulated time computed in one go; beyond it the simulation "
                                "falls behind real time (slips)", unit="s", lo=0.01, hi=10.0)
     diagnostics_period: float = param(1.0, "period of /diagnostics", unit="s", lo=0.1, hi=3600.0)
@@ -349,10 +353,10 @@ class SimulatorNode(Node):
 
         # messages, built once and refilled
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        # Publishers keep 100 samples: a reliable KEEP_LAST writer drops what a slow reader (a
-        # recorder on a loaded machine, lock-step at several hundred states/s) has not
-        # acknowledged yet; 10 is 10 ms of lock-step output.
-        out = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        # Publishers keep history_depth samples: a reliable KEEP_LAST writer drops what a slow
+        # reader (a recorder on a loaded machine, lock-step at several hundred states/s) has not
+        # acknowledged yet; 10 would be 15 ms of lock-step output.
+        out = QoSProfile(depth=cfg.history_depth, reliability=ReliabilityPolicy.RELIABLE)
         self._pub_odom = self.create_publisher(Odometry, "odom", out)
         self._pub_wheel_odom = self.create_publisher(Odometry, "wheel_odom", out)
         self._pub_joints = self.create_publisher(JointState, "joint_states", out)
