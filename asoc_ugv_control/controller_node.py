@@ -19,7 +19,14 @@ Paths
     ``start_yaw_tolerance`` [rad]) from it, the current pose is prepended, so the
     reference starts where the vehicle is and first leads it to the path (timed
     paths: at ``nominal_speed``/``nominal_yaw_rate``, before the first stamp).
-    The trajectory time starts at the first control step after receipt. At the
+    The trajectory time starts at the first control step after receipt. In timer
+    mode a path is decoded and its trajectory built in a worker thread, so that a
+    long path (10^5 poses: tens of milliseconds, more on a loaded machine) does not
+    delay the control ticks: the current path or hold goes on until the new one is
+    ready (the current pose prepended is then the one of the latest odometry when
+    the build began). A path superseded by a newer one before it is built is
+    dropped. In lock-step the build is done at the tick (the simulation waits for
+    it), so that a run is reproducible. At the
     end the controller holds the last pose, publishes ``complete`` and logs
     ``path complete``. An empty path stops the vehicle: it holds the pose it is at
     (status ``idle``). A path in another frame than ``odom_frame``, or with a
@@ -45,6 +52,7 @@ from __future__ import annotations
 import array
 import math
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -131,6 +139,17 @@ class ControllerConfig:
 
 
 @dataclass
+class _Prepared:
+    """A path made ready off the control thread: rejected (``why``), or poses and maybe a trajectory."""
+
+    why: str | None = None
+    poses: np.ndarray | None = None
+    stamps: np.ndarray | None = None
+    trajectory: Trajectory | None = None  # None with poses: build at the tick (no state yet, or empty)
+    superseded: bool = False
+
+
+@dataclass
 class _State:
     """The measured state the law needs, from one /odom and one /joint_states."""
 
@@ -187,6 +206,11 @@ class ControllerNode(Node):
         self._base_status = "idle"
         self._paths = 0
         self._last_answered_ns = -1
+        # timer mode: paths are decoded and built in a worker thread (see the module docstring)
+        self._builder: ThreadPoolExecutor | None = None if cfg.lockstep else ThreadPoolExecutor(
+            max_workers=1, thread_name_prefix="path_builder")
+        self._building: Future[_Prepared] | None = None
+        self._path_seq = 0
         # statistics
         self._ticks = 0
         self._stale_ticks = 0
@@ -257,6 +281,20 @@ class ControllerNode(Node):
         self._wheel_idx[:] = [index[nm] for nm in self._wheel_names]
 
     def _on_path(self, data: bytes) -> None:
+        if self._builder is None:  # lock-step: decode now, build at the next tick
+            prepared = self._decode(data)
+            if prepared.why is not None:
+                self._set_status(f"rejected: {prepared.why}")
+                return
+            self._pending = (prepared.poses, prepared.stamps)  # type: ignore[assignment]
+            self._paths += 1
+            self._answer_lockstep()
+            return
+        self._path_seq += 1
+        self._building = self._builder.submit(self._prepare, data, self._path_seq)
+
+    def _decode(self, data: bytes) -> _Prepared:
+        """Decode and check a raw Path; a rejection is logged and published as the status."""
         frame = self.config.odom_frame
         why = None
         try:
@@ -272,8 +310,7 @@ class ControllerNode(Node):
                     why = f"pose {wrong[0]}: frame {wrong[1]!r} is not the odometry frame {frame!r}"
         if why is not None:
             self.get_logger().error(f"path rejected: {why}")
-            self._set_status(f"rejected: {why}")
-            return
+            return _Prepared(why=why)
         poses, stamps = path.poses, path.stamps
         if poses.shape[0] > 1 and np.ptp(stamps) > 0.0 and not (np.diff(stamps) > 0.0).all():
             k = int(np.argmax(np.diff(stamps) <= 0.0)) + 1
@@ -282,16 +319,69 @@ class ControllerNode(Node):
                 f"path stamps are not strictly increasing (pose {k}'s stamp {how}): the stamps are "
                 f"ignored and the path is timed at nominal_speed {self.config.nominal_speed:g} m/s"
             )
-        self._pending = (poses, stamps)
-        self._paths += 1
         self.get_logger().info(f"path received: {poses.shape[0]} poses" if poses.shape[0] else "empty path: stopping")
-        if self.config.lockstep:
-            self._answer_lockstep()
+        return _Prepared(poses=poses, stamps=stamps)
+
+    def _prepare(self, data: bytes, seq: int) -> _Prepared:
+        """Worker thread: decode, check and build; the control thread installs the result."""
+        prepared = self._decode(data)
+        if prepared.why is not None or prepared.poses is None or prepared.poses.shape[0] == 0:
+            return prepared
+        if seq != self._path_seq:
+            prepared.superseded = True
+            return prepared
+        pose = self._latest_pose()
+        if pose is not None:
+            try:
+                prepared.trajectory = self._make_trajectory(prepared.poses, prepared.stamps, pose)  # type: ignore[arg-type]
+            except TrajectoryError as exc:
+                self.get_logger().error(f"path rejected: {exc}")
+                prepared.why = str(exc)
+        return prepared
+
+    def _latest_pose(self) -> np.ndarray | None:
+        """(X, Y, phi) of the latest odometry, or None if none or not convertible."""
+        odom = self._odom
+        if odom is None:
+            return None
+        q = odom.pose.pose.orientation
+        try:
+            yaw = quaternion_to_yaw(q.x, q.y, q.z, q.w)
+        except ValueError:
+            return None
+        p = odom.pose.pose.position
+        pose = np.array((p.x, p.y, yaw))
+        return pose if np.isfinite(pose).all() else None
+
+    def _collect(self, now_ns: int) -> None:
+        """Control thread: take a path the worker has made ready; it starts at ``now_ns``."""
+        fut = self._building
+        if fut is None or not fut.done():
+            return
+        self._building = None
+        try:
+            prepared = fut.result()
+        except Exception as exc:  # noqa: BLE001 - a bug in the worker must not end the control loop
+            self.get_logger().error(f"path rejected: {type(exc).__name__}: {exc}")
+            self._set_status(f"rejected: {exc}")
+            return
+        if prepared.why is not None:
+            self._set_status(f"rejected: {prepared.why}")
+            return
+        self._paths += 1
+        if prepared.superseded:
+            return
+        if prepared.trajectory is None:
+            self._pending = (prepared.poses, prepared.stamps)  # type: ignore[assignment]
+        else:
+            self._pending = None
+            self._install(prepared.trajectory, now_ns)
 
     # -- control -------------------------------------------------------------------------------
 
     def _active(self) -> bool:
-        return self._trajectory is not None or self._hold is not None or self._pending is not None
+        return (self._trajectory is not None or self._hold is not None or self._pending is not None
+                or self._building is not None)
 
     def _answer_lockstep(self) -> None:
         """One command per simulator state: both inputs carry the same, new stamp."""
@@ -363,7 +453,6 @@ class ControllerNode(Node):
         )
 
     def _start_pending(self, state: _State, now_ns: int) -> None:
-        cfg = self.config
         poses, stamps = self._pending  # type: ignore[misc]
         self._pending = None
         if poses.shape[0] == 0:
@@ -374,25 +463,35 @@ class ControllerNode(Node):
             self._set_status("idle")
             self.get_logger().info(f"holding x {state.pose[0]:.3f} m, y {state.pose[1]:.3f} m")
             return
+        try:
+            traj = self._make_trajectory(poses, stamps, state.pose)
+        except TrajectoryError as exc:
+            self.get_logger().error(f"path rejected: {exc}")
+            self._set_status(f"rejected: {exc}")
+            return
+        self._install(traj, now_ns)
+
+    def _make_trajectory(self, poses: np.ndarray, stamps: np.ndarray, pose: np.ndarray) -> Trajectory:
+        """The trajectory of a path for a vehicle at ``pose`` (prepended if away from the start)."""
+        cfg = self.config
         first = poses[0]
-        dist = math.hypot(state.pose[0] - first[0], state.pose[1] - first[1])
-        dyaw = float(wrap_angle(state.pose[2] - first[2]))
+        dist = math.hypot(pose[0] - first[0], pose[1] - first[1])
+        dyaw = float(wrap_angle(pose[2] - first[2]))
         if dist > cfg.start_tolerance or abs(dyaw) > cfg.start_yaw_tolerance:
-            here = np.array((state.pose[0], state.pose[1], first[2] + dyaw))
+            here = np.array((pose[0], pose[1], first[2] + dyaw))
             lead = max(dist / cfg.nominal_speed, abs(dyaw) / cfg.nominal_yaw_rate)
             poses = np.vstack((here, poses))
             stamps = np.concatenate(([stamps[0] - lead], stamps))
             self.get_logger().info(f"vehicle {dist:.3f} m, {dyaw:.3f} rad from the path's start: "
                                    "prepending the current pose")
-        try:
-            traj = Trajectory.from_poses(
-                poses, stamps, nominal_speed=cfg.nominal_speed, nominal_yaw_rate=cfg.nominal_yaw_rate,
-                corner=cfg.corner, max_accel=cfg.max_accel, max_yaw_accel=cfg.max_yaw_accel,
-            )
-        except TrajectoryError as exc:
-            self.get_logger().error(f"path rejected: {exc}")
-            self._set_status(f"rejected: {exc}")
-            return
+        return Trajectory.from_poses(
+            poses, stamps, nominal_speed=cfg.nominal_speed, nominal_yaw_rate=cfg.nominal_yaw_rate,
+            corner=cfg.corner, max_accel=cfg.max_accel, max_yaw_accel=cfg.max_yaw_accel,
+        )
+
+    def _install(self, traj: Trajectory, now_ns: int) -> None:
+        """Track ``traj`` from ``now_ns``."""
+        cfg = self.config
         self._trajectory = traj
         self._hold = None
         self._t0_ns = now_ns
@@ -414,6 +513,8 @@ class ControllerNode(Node):
             return
         if self._status == "stale_odometry":
             self._set_status(self._base_status)
+        if self._building is not None:
+            self._collect(now_ns)
         if self._pending is not None:
             self._start_pending(state, now_ns)
         if self._trajectory is not None:
@@ -506,6 +607,8 @@ class ControllerNode(Node):
 
     def on_exit(self) -> None:
         """Last words: zero torque (waits up to 0.5 s for it to be acknowledged)."""
+        if self._builder is not None:
+            self._builder.shutdown(wait=False, cancel_futures=True)
         self._publish_torque(self._zero)
         self._pub_cmd.wait_for_all_acked(Duration(seconds=0.5))
         print("[controller] zero torque sent on shutdown", flush=True)

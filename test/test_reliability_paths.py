@@ -317,9 +317,8 @@ def test_path_far_away_is_led_to_from_the_current_pose_with_bounded_torque(syste
 def test_path_of_100000_poses_does_not_stall_the_control_loop(system: System, tmp_path: Path) -> None:
     """A 100 000-pose path (a 100 m line, 1 mm apart) sent with ``send_path --file``.
 
-    Receiving it (deserialising 100 000 PoseStamped), converting it and building the
-    trajectory happen in the controller's single-threaded executor, between control
-    ticks. We measure the largest gap between consecutive torque commands (their
+    The controller takes it raw, and decodes it and builds the trajectory in its
+    worker thread while the control ticks go on (timer mode). We measure the largest gap between consecutive torque commands (their
     middleware reception times at the probe) from the moment the path is sent until the
     controller tracks it. The simulator zeroes the torque after its command timeout,
     0.25 s, so a gap beyond that stops the vehicle; we assert that bound.
@@ -342,7 +341,7 @@ def test_path_of_100000_poses_does_not_stall_the_control_loop(system: System, tm
     line = [ln for ln in system.log().splitlines() if "]: tracking " in ln][-1]
     print(f"100k path: largest gap between torque commands {gaps.max() * 1e3:.1f} ms "
           f"(median {np.median(gaps) * 1e3:.2f} ms, {len(t_ns)} commands over {(t_ns[-1] - t_ns[0]) * 1e-9:.2f} s); {line}")
-    assert "tracking 100000 poses" in line or "tracking 2 poses" in line or "tracking " in line
+    assert "tracking 100000 poses" in line, line  # every pose kept (none repeats; the vehicle is at the start)
     assert system.alive(), system.group.dump_logs()
     assert gaps.max() < COMMAND_TIMEOUT, f"control loop stalled {gaps.max():.3f} s (> command timeout {COMMAND_TIMEOUT} s)"
 
