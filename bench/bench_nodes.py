@@ -239,12 +239,16 @@ VARIANT = "stock"  # set from --variant: see _node_variant.py
 
 
 def _node_argv(name: str, namespace: str, params: list[str]) -> list[str]:
-    if VARIANT == "stock":
+    extra: list[str] = []
+    if ":=" in VARIANT:  # a parameter variant: the stock nodes with these parameters (both nodes)
+        argv = [str(BIN / name)]
+        extra = VARIANT.split(",")
+    elif VARIANT == "stock":
         argv = [str(BIN / name)]
     else:
         argv = [sys.executable, str(SCRIPT.parent / "_node_variant.py"), VARIANT, _MODULES[name]]
     argv += ["--ros-args", "--params-file", str(CONFIG), "-r", f"__ns:={namespace}"]
-    for p in params:
+    for p in [*params, *extra]:
         argv += ["-p", p]
     return argv
 
@@ -661,7 +665,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="run only these parts (repeatable; default all)")
     p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: from the process id)")
     p.add_argument("--variant", action="append", default=None,
-                   help="what-if runtime variant of the nodes: stock, gc_freeze, events, or a comma-joined mix "
+                   help="what-if runtime variant of the nodes: stock, gc_freeze, events, or a comma-joined mix; "
+                   "or node parameters NAME:=VALUE[,NAME:=VALUE] given to both stock nodes "
                         "(bench/_node_variant.py); repeat to compare variants in one run, alternating "
                         "(default: stock, the console scripts as installed)")
     p.add_argument("--rounds", type=int, default=1, help="with several variants: rounds of alternation (default 1)")
