@@ -325,7 +325,10 @@ class ControllerNode(Node):
     def _prepare(self, data: bytes, seq: int) -> _Prepared:
         """Worker thread: decode, check and build; the control thread installs the result."""
         prepared = self._decode(data)
-        if prepared.why is not None or prepared.poses is None or prepared.poses.shape[0] == 0:
+        if prepared.why is not None:
+            return prepared
+        self._paths += 1  # only this thread counts paths in timer mode
+        if prepared.poses is None or prepared.poses.shape[0] == 0:
             return prepared
         if seq != self._path_seq:
             prepared.superseded = True
@@ -368,7 +371,6 @@ class ControllerNode(Node):
         if prepared.why is not None:
             self._set_status(f"rejected: {prepared.why}")
             return
-        self._paths += 1
         if prepared.superseded:
             return
         if prepared.trajectory is None:

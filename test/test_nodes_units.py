@@ -288,6 +288,8 @@ def test_simulator_and_controller_compose_in_one_process(context: Context, law: 
         {"time_mode": "lockstep", "log_period": 0.0}))
     ctl = ControllerNode(context=context, parameter_overrides=vehicle_overrides(
         {"lockstep": True, "corner": "blend", "max_accel": 4.0, "controller_type": law}))
+    # the state publishers keep history_depth (default 1000) samples for a slow reader
+    assert {p.qos_profile.depth for p in (sim._pub_odom, sim._pub_wheel_odom, sim._pub_joints, sim._pub_clock)} == {1000}  # noqa: SLF001
     probe = rclpy.create_node("probe", context=context)
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
     status: list[str] = []
@@ -362,3 +364,91 @@ def test_decode_path_finds_a_foreign_pose_frame_and_bad_values_by_index() -> Non
         decode_path(serialize_message(msg), Path)
     with pytest.raises(PathConversionError, match="does not decode"):
         decode_path(b"\x00\x01\x00\x00\x01\x02", Path)
+
+
+# -- controller: paths built off the control thread (timer mode) ---------------------------------
+
+
+def _feed_state(ctl: ControllerNode, stamp_ns: int, x: float, y: float) -> None:
+    """Give the controller one odometry and joint state at rest at (x, y, 0), stamped ``stamp_ns``."""
+    from sensor_msgs.msg import JointState  # noqa: PLC0415
+
+    from asoc_ugv_sim.ros_params import ns_to_stamp  # noqa: PLC0415
+    from asoc_ugv_sim.simulator_node import joint_names  # noqa: PLC0415
+
+    odom = Odometry()
+    odom.header.frame_id = "odom"
+    ns_to_stamp(stamp_ns, odom.header.stamp)
+    odom.pose.pose.position.x = x
+    odom.pose.pose.position.y = y
+    odom.pose.pose.orientation.w = 1.0
+    joints = JointState()
+    ns_to_stamp(stamp_ns, joints.header.stamp)
+    joints.name = joint_names(4)
+    joints.position = [0.0] * 12
+    joints.velocity = [0.0] * 12
+    ctl._on_joints(joints)  # noqa: SLF001
+    ctl._on_odom(odom)  # noqa: SLF001
+
+
+def test_timer_mode_builds_paths_in_a_worker_and_the_latest_wins(context: Context) -> None:
+    import threading  # noqa: PLC0415
+
+    from rclpy.serialization import serialize_message  # noqa: PLC0415
+
+    ctl = ControllerNode(context=context, parameter_overrides=vehicle_overrides({"history_depth": 250}))
+    try:
+        # history_depth is the depth of every publisher's history
+        for pub in (ctl._pub_cmd, ctl._pub_ref, ctl._pub_err, ctl._pub_diag):  # noqa: SLF001
+            assert pub.qos_profile.depth == 250
+        built_on: list[tuple[str, int]] = []
+        make = ctl._make_trajectory  # noqa: SLF001
+
+        def spy(poses: np.ndarray, stamps: np.ndarray, pose: np.ndarray) -> Any:
+            built_on.append((threading.current_thread().name, poses.shape[0]))
+            return make(poses, stamps, pose)
+
+        ctl._make_trajectory = spy  # type: ignore[method-assign]  # noqa: SLF001
+        t_ns = 5_000_000_000
+        _feed_state(ctl, t_ns, 1.0, 2.0)
+        paths = []
+        for n in (100_000, 3, 7):  # a long line, then two short ones at once: the last one wins
+            xs = 1.0 + np.arange(n) * 1e-3
+            poses = np.column_stack((xs, np.full(n, 2.0), np.zeros(n)))
+            paths.append(serialize_message(poses_to_path(poses, None, "odom", 0, PathMsg, PoseStamped)))
+        gate = threading.Event()
+        ctl._builder.submit(gate.wait, 30.0)  # type: ignore[union-attr]  # noqa: SLF001  (hold the worker)
+        for data in paths:
+            ctl._on_path(data)  # noqa: SLF001  (the /path callback, raw)
+        gate.set()
+        # The callback only hands the message over: no trajectory yet on this thread.
+        assert ctl._trajectory is None  # noqa: SLF001
+        fut = ctl._building  # noqa: SLF001
+        assert fut is not None
+        fut.result(timeout=60.0)
+        ctl._control(t_ns)  # noqa: SLF001  (a control tick installs what is ready)
+        assert ctl._trajectory is not None and len(ctl._trajectory) == 7  # noqa: SLF001
+        assert ctl._status == "tracking"  # noqa: SLF001
+        # Only the last path was built, on the worker thread; the two before it were superseded
+        # by the time the worker had decoded them (decoded and counted, not built).
+        assert len(built_on) == 1 and built_on[0][0].startswith("path_builder"), built_on
+        assert built_on[0][1] == 7
+        assert ctl._paths == 3  # noqa: SLF001
+    finally:
+        ctl.destroy_node()
+
+
+def test_lockstep_builds_paths_at_the_tick(context: Context) -> None:
+    ctl = ControllerNode(context=context, parameter_overrides=vehicle_overrides({"lockstep": True}))
+    try:
+        assert ctl._builder is None  # noqa: SLF001
+        from rclpy.serialization import serialize_message  # noqa: PLC0415
+
+        poses = np.array([(0.0, 0.0, 0.0), (1.0, 0.0, 0.0)])
+        ctl._on_path(serialize_message(poses_to_path(poses, None, "odom", 0, PathMsg, PoseStamped)))  # noqa: SLF001
+        assert ctl._pending is not None and ctl._trajectory is None  # noqa: SLF001
+        _feed_state(ctl, 0, 0.0, 0.0)  # a state: the lock-step answer builds and starts the path
+        assert ctl._trajectory is not None and ctl._pending is None  # noqa: SLF001
+        assert ctl._status == "tracking"  # noqa: SLF001
+    finally:
+        ctl.destroy_node()
