@@ -34,9 +34,10 @@ Paths
     (status ``rejected: <why>``, error log) and the current path, if any, goes on.
 
 Safety
-    Odometry or joint states older than ``odom_timeout`` (or none yet) mean zero
-    torque, a throttled warning and status ``stale_odometry``; non-finite input
-    to the control law gives zero torque; on shutdown a zero-torque command is sent.
+    Odometry or joint states older than ``odom_timeout`` (or none yet, or with a
+    non-finite value: the warning names the field or joint) mean zero torque, a
+    throttled warning and status ``stale_odometry``, and abort a path being tracked;
+    on shutdown a zero-torque command is sent.
 
 Time
     With ``lockstep:=false`` the law runs on a timer at ``control_rate`` (the node
@@ -418,24 +419,32 @@ class ControllerNode(Node):
                 yaw = quaternion_to_yaw(q.x, q.y, q.z, q.w)
             except ValueError as exc:
                 why = f"odometry orientation: {exc}"
-        if why is not None:
-            self._stale_ticks += 1
-            if self._active():
-                self.get_logger().warning(f"zero torque: {why}", throttle_duration_sec=2.0)
-                if self._trajectory is not None and self._pending is None:
-                    # The reference runs on in time while the vehicle is not controlled: resuming
-                    # it later would pull the vehicle towards a point metres away. Abort the path;
-                    # when the state returns, hold the pose the vehicle is at until a new path.
-                    self._trajectory = None
-                    self._hold = None
-                    self._pending = (np.empty((0, 3)), np.empty(0))
-                    self._base_status = "idle"
-                    self.get_logger().error("path aborted: no valid state while tracking; "
-                                            "the vehicle will hold its pose until a new path comes")
-                self._set_status("stale_odometry")
-            return None
-        p = odom.pose.pose.position  # type: ignore[union-attr]
-        tw = odom.twist.twist  # type: ignore[union-attr]
+        if why is None:
+            return self._state_from(odom, joints, yaw)  # type: ignore[arg-type]
+        self._invalid(why)
+        return None
+
+    def _invalid(self, why: str) -> None:
+        """No valid state this tick: count it, warn, abort a path being tracked, status ``stale_odometry``."""
+        self._stale_ticks += 1
+        if self._active():
+            self.get_logger().warning(f"zero torque: {why}", throttle_duration_sec=2.0)
+            if self._trajectory is not None and self._pending is None:
+                # The reference runs on in time while the vehicle is not controlled: resuming
+                # it later would pull the vehicle towards a point metres away. Abort the path;
+                # when the state returns, hold the pose the vehicle is at until a new path.
+                self._trajectory = None
+                self._hold = None
+                self._pending = (np.empty((0, 3)), np.empty(0))
+                self._base_status = "idle"
+                self.get_logger().error("path aborted: no valid state while tracking; "
+                                        "the vehicle will hold its pose until a new path comes")
+            self._set_status("stale_odometry")
+
+    def _state_from(self, odom: Odometry, joints: JointState, yaw: float) -> _State | None:
+        """The state from one /odom and one /joint_states, or None (counted, warned) if malformed."""
+        p = odom.pose.pose.position
+        tw = odom.twist.twist
         c, s = math.cos(yaw), math.sin(yaw)
         vx, vy = tw.linear.x, tw.linear.y  # base_link (REP 105) -> odom
         pos = np.frombuffer(joints.position, dtype=np.float64) if isinstance(joints.position, array.array) \
@@ -447,12 +456,33 @@ class ControllerNode(Node):
             self.get_logger().warning("joint_states without positions or velocities for every joint",
                                       throttle_duration_sec=2.0)
             return None
-        return _State(
+        state = _State(
             pose=np.array((p.x, p.y, yaw)),
             velocity=np.array((c * vx - s * vy, s * vx + c * vy, tw.angular.z)),
             alpha=pos[self._swivel_idx] + yaw,
             wheel_speeds=vel[self._wheel_idx],
         )
+        if not (np.isfinite(state.pose).all() and np.isfinite(state.velocity).all()
+                and np.isfinite(state.alpha).all() and np.isfinite(state.wheel_speeds).all()):
+            self._invalid(self._non_finite(odom, pos, vel))
+            return None
+        return state
+
+    def _non_finite(self, odom: Odometry, pos: np.ndarray, vel: np.ndarray) -> str:
+        """Which input is not finite, named by its message, field or joint (the slow path)."""
+        p, tw = odom.pose.pose.position, odom.twist.twist
+        if not (math.isfinite(p.x) and math.isfinite(p.y)):
+            return f"/odom pose.position (x {p.x!r}, y {p.y!r}) is not finite"
+        if not (math.isfinite(tw.linear.x) and math.isfinite(tw.linear.y) and math.isfinite(tw.angular.z)):
+            return (f"/odom twist (linear.x {tw.linear.x!r}, linear.y {tw.linear.y!r}, "
+                    f"angular.z {tw.angular.z!r}) is not finite")
+        for what, values, idx, names in (("position", pos, self._swivel_idx, self._swivel_names),
+                                         ("velocity", vel, self._wheel_idx, self._wheel_names)):
+            bad = ~np.isfinite(values[idx])
+            if bad.any():
+                i = int(np.argmax(bad))
+                return f"/joint_states {what} of {names[i]} is not finite ({float(values[idx][i])!r})"
+        return "odometry or joint states not finite"
 
     def _start_pending(self, state: _State, now_ns: int) -> None:
         poses, stamps = self._pending  # type: ignore[misc]

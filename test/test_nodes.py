@@ -695,7 +695,9 @@ def test_send_path_waits_for_the_controller_not_for_any_subscriber(processes: Pr
     # publisher). So a subscriber of another name is not enough; '--wait-for ""' accepts it.
     listener = processes.start("listener", [sys.executable, "-c", _PATH_LISTENER])
     assert processes.wait_for_log("listener", "listening", 60), processes.log("listener")
-    out = subprocess.run([executable("send_path"), "square", "--wait", "3"], capture_output=True, text=True,
+    # --wait 10: long enough for send_path, a new process, to discover the listener on a loaded
+    # machine (3 s was not always), so that the message can count it as the other subscriber.
+    out = subprocess.run([executable("send_path"), "square", "--wait", "10"], capture_output=True, text=True,
                          timeout=120, check=False, env=processes.env)
     assert out.returncode == 1, out.stdout + out.stderr
     assert "no subscriber from node 'controller'" in out.stderr and "1 other subscriber" in out.stderr

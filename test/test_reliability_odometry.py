@@ -162,7 +162,16 @@ def test_non_finite_odometry_or_joint_state_means_zero_torque_with_an_error(ctl:
     assert wait(lambda: ctl.log().count("zero torque") > errors, 5.0), ctl.log()[-1500:]
     line = [ln for ln in ctl.log().splitlines() if "zero torque" in ln][-1]
     print(f"{where}: {line}")
-    assert "finite" in line or "nan" in line.lower() or "inf" in line.lower(), line
+    # The message names the input: message, field or joint, and the value.
+    expected = {
+        "position": "/odom pose.position (x nan, y 0.02) is not finite",
+        "twist": "/odom twist (linear.x 0.0, linear.y inf, angular.z 0.0) is not finite",
+        "quaternion": "odometry orientation: quaternion (0.0, 0.0, nan, 1.0) is not finite",
+        "joint_position": "/joint_states position of caster1_swivel_joint is not finite (nan)",
+        "joint_velocity": "/joint_states velocity of caster0_right_wheel_joint is not finite (inf)",
+    }[where]
+    assert expected in line, line
+    assert ctl.status.last() == "stale_odometry"
     assert ctl.alive()
     ctl.restore()
 
