@@ -90,6 +90,7 @@ from .trajectory import Reference, Trajectory, TrajectoryError
 __all__ = ["ControllerConfig", "ControllerNode", "main"]
 
 CONTROLLER_TYPES = ("inverse_dynamics", "kinematic")
+_PUBLISH_BLOCKED = 0.05  # [s] a torque publish longer than this is reported as blocked in the middleware
 
 
 @dataclass(frozen=True)
@@ -218,6 +219,7 @@ class ControllerNode(Node):
         self._compute_time = 0.0
         self._compute_max = 0.0
         self._compute_count = 0
+        self._publish_max = 0.0
         self._errors = 0
 
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -581,7 +583,18 @@ class ControllerNode(Node):
 
     def _publish_torque(self, tau: np.ndarray) -> None:
         self._cmd_msg.data = array.array("d", np.ascontiguousarray(tau, dtype=np.float64).tobytes())
+        t0 = time.perf_counter()
         self._pub_cmd.publish(self._cmd_msg)
+        dt = time.perf_counter() - t0
+        if dt > self._publish_max:
+            self._publish_max = dt
+        if dt > _PUBLISH_BLOCKED:
+            # The write itself blocked (Fast DDS, e.g. while a large message is being received):
+            # say so, so that a late command is not taken for a slow control law.
+            self.get_logger().warning(
+                f"publishing the torque command blocked {dt * 1e3:.0f} ms in the middleware (DDS write)",
+                throttle_duration_sec=1.0,
+            )
 
     def _publish_reference(self, now_ns: int, state: _State, ref: Reference) -> None:
         pd, vd = ref.position, ref.velocity
@@ -619,6 +632,7 @@ class ControllerNode(Node):
             "saturation_count": self.controller.saturation_count,
             "compute_time_mean_ms": 1e3 * self._compute_time / count,
             "compute_time_max_ms": 1e3 * self._compute_max,
+            "command_publish_time_max_ms": 1e3 * self._publish_max,
             "law_errors": self._errors,
             "paths": self._paths,
         }
@@ -636,6 +650,7 @@ class ControllerNode(Node):
         self._compute_time = 0.0
         self._compute_max = 0.0
         self._compute_count = 0
+        self._publish_max = 0.0
 
     def on_exit(self) -> None:
         """Last words: zero torque (waits up to 0.5 s for it to be acknowledged)."""

@@ -49,6 +49,7 @@ class Received:
 
     messages: list[Any] = field(default_factory=list)
     received_ns: list[int] = field(default_factory=list)  # middleware reception time [ns], system clock
+    source_ns: list[int] = field(default_factory=list)  # publication time at the sender [ns], system clock
     local_s: list[float] = field(default_factory=list)  # time.monotonic() in the callback [s]
 
     def __len__(self) -> int:
@@ -118,13 +119,15 @@ class Probe:
 
         def on_message(msg: Any, info: Any) -> None:  # two parameters: rclpy passes the MessageInfo
             now = time.monotonic()
-            t_ns = 0
+            t_ns = src_ns = 0
             if isinstance(info, dict):
                 t_ns = int(info.get("received_timestamp") or 0)
+                src_ns = int(info.get("source_timestamp") or 0)
             value = keep(msg) if keep is not None else msg
             with self.lock:
                 rec.messages.append(value)
                 rec.received_ns.append(t_ns or time.time_ns())
+                rec.source_ns.append(src_ns)
                 rec.local_s.append(now)
 
         self.node.create_subscription(msg_type, topic, on_message, qos)
