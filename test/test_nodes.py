@@ -351,8 +351,9 @@ def test_simulator_commands_timeout_rejection_clamp_reset(processes: Processes, 
     timeout = 1.0  # [s] long enough that the test's own 50 ms resends never miss it on a busy machine
     processes.start("simulator", node("simulator", f"command_timeout:={timeout}", "torque_limit:=5.0",
                                       "initial_x:=1.5", "initial_yaw:=0.5", "diagnostics_period:=0.5"))
-    assert wait(lambda: obs.last("/joint_states") is not None and pub.get_subscription_count() > 0, START), \
-        processes.dump_logs()
+    # (the simulator publishes /joint_states before /odom: wait for both)
+    assert wait(lambda: obs.last("/joint_states") is not None and obs.last("/odom") is not None
+                and pub.get_subscription_count() > 0, START), processes.dump_logs()
     _, names, pos, _, effort = obs.last("/joint_states")
     assert names == joint_names(N)
     assert effort == [0.0] * (3 * N)  # no command yet: zero torque

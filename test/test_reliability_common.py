@@ -256,6 +256,7 @@ class FakeVehicle:
         self.odom_on = True
         self.joints_on = True
         self.published = 0
+        self.publish_ns: list[int] = []  # time.time_ns() of every tick's publications (a witness of stalls)
         self._odom_cls, self._js_cls = Odometry, JointState
         self._pub_odom = probe.publisher(Odometry, "/odom")
         self._pub_js = probe.publisher(JointState, "/joint_states")
@@ -283,6 +284,7 @@ class FakeVehicle:
                 j.effort = [0.0] * len(self.names)
                 self._pub_js.publish(j)
             self.published += 1
+            self.publish_ns.append(time.time_ns())
 
     def set(self, **fields: Any) -> None:
         with self.probe.lock:

@@ -349,18 +349,29 @@ def test_path_of_100000_poses_does_not_stall_the_control_loop(system: System, tm
           f"largest gap between their publications {src_gaps.max() * 1e3:.1f} ms); {line}")
     assert "tracking 100000 poses" in line, line  # every pose kept (none repeats; the vehicle is at the start)
     assert system.alive(), system.group.dump_logs()
-    # A torque publish() that blocked inside Fast DDS, which the controller reports (finding 7 of
-    # docs/reliability.md: ~330 ms, now and then, while the 8 MB message is being received). That
-    # time is the middleware's, not the control loop's: the loop's own share of the largest gap
-    # must stay below the timeout, and any block is printed.
+    # The loop's own share of the largest gap must stay below the timeout. Not the loop's: (a) a
+    # torque publish() that blocked inside Fast DDS, which the controller reports; (b) a pause of
+    # the whole machine or middleware, seen as the same gap in an independent publisher at the
+    # same moment: the FakeVehicle's 100 Hz ticks in this process. Both happen now and then while
+    # the 8 MB message is in transit (finding 7 of docs/reliability.md, ~300 ms); they are printed.
     blocked = [float(b) for b in re.findall(r"publishing the torque command blocked (\d+) ms in the middleware",
                                             system.log()[log_at:])]
     dds_s = max(blocked, default=0.0) * 1e-3
-    if blocked:
-        print(f"100k path: the controller's torque publish blocked in the middleware {blocked} ms")
-    assert gaps.max() - dds_s < COMMAND_TIMEOUT, (
-        f"control loop stalled {gaps.max():.3f} s (of which {dds_s:.3f} s blocked in a DDS write) "
-        f"(> command timeout {COMMAND_TIMEOUT} s)")
+    src = np.array(system.commands.source_ns[k0:])
+    i = int(np.argmax(np.diff(src)))
+    a_ns, b_ns = int(src[i]), int(src[i + 1])
+    ticks = np.array(system.vehicle.publish_ns)
+    witness_s = 0.0
+    for v0, v1 in zip(ticks[:-1], ticks[1:]):
+        if v0 < b_ns and v1 > a_ns:
+            witness_s = max(witness_s, (min(b_ns, v1) - max(a_ns, v0)) * 1e-9)
+    own_s = (b_ns - a_ns) * 1e-9 - max(dds_s, witness_s)
+    if blocked or witness_s > 0.05:  # noqa: PLR2004
+        print(f"100k path: largest command gap {(b_ns - a_ns) * 1e-6:.0f} ms, of which blocked in the controller's "
+              f"DDS write {dds_s * 1e3:.0f} ms, the vehicle's own publications paused {witness_s * 1e3:.0f} ms")
+    assert own_s < COMMAND_TIMEOUT, (
+        f"control loop stalled {(b_ns - a_ns) * 1e-9:.3f} s, {own_s:.3f} s of it its own "
+        f"(DDS write block {dds_s:.3f} s, machine pause {witness_s:.3f} s) (> command timeout {COMMAND_TIMEOUT} s)")
 
 
 def test_new_path_every_control_tick(system: System) -> None:
