@@ -62,6 +62,9 @@ def _find(frame: Any, names: tuple[str, ...]) -> Any:
 
 
 def _category(function: str, path: str) -> str:
+    if function == "_spin_events":
+        # its own time is the EventsExecutor's spin_once, C++ that the sampler cannot see into
+        return "EventsExecutor spin_once, C++ (idle wait, take, deserialize, dispatch)"
     if "asoc_ugv" in path:
         return "our Python code (asoc_ugv_*)"
     if path == "<built-in>":
