@@ -148,7 +148,6 @@ class _Prepared:
     poses: np.ndarray | None = None
     stamps: np.ndarray | None = None
     trajectory: Trajectory | None = None  # None with poses: build at the tick (no state yet, or empty)
-    superseded: bool = False
 
 
 @dataclass
@@ -333,8 +332,7 @@ class ControllerNode(Node):
         self._paths += 1  # only this thread counts paths in timer mode
         if prepared.poses is None or prepared.poses.shape[0] == 0:
             return prepared
-        if seq != self._path_seq:
-            prepared.superseded = True
+        if seq != self._path_seq:  # a newer path is queued: its future replaced this one, never collected
             return prepared
         pose = self._latest_pose()
         if pose is not None:
@@ -373,8 +371,6 @@ class ControllerNode(Node):
             return
         if prepared.why is not None:
             self._set_status(f"rejected: {prepared.why}")
-            return
-        if prepared.superseded:
             return
         if prepared.trajectory is None:
             self._pending = (prepared.poses, prepared.stamps)  # type: ignore[assignment]

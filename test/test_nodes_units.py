@@ -7,6 +7,7 @@ rclpy is used in-process on a context of each test's own (never the default one)
 from __future__ import annotations
 
 import math
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -22,6 +23,8 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
+from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from asoc_ugv_control.controller_node import ControllerConfig, ControllerNode
@@ -32,12 +35,13 @@ from asoc_ugv_sim.ros_params import (
     PathConversionError,
     declare_config,
     declare_vehicle_params,
+    ns_to_stamp,
     path_to_poses,
     poses_to_path,
     quaternion_to_yaw,
     yaw_to_quaternion,
 )
-from asoc_ugv_sim.simulator_node import CommandGate, SimulatorConfig, SimulatorNode, WheelOdometry
+from asoc_ugv_sim.simulator_node import CommandGate, SimulatorConfig, SimulatorNode, WheelOdometry, joint_names
 
 TABLE2 = VehicleParams.table2()
 # n != 4, unequal mounting radii, L_S / (2 L_O) != 1 (Table II has exactly 1: MODEL_NOTES note 7)
@@ -371,11 +375,6 @@ def test_decode_path_finds_a_foreign_pose_frame_and_bad_values_by_index() -> Non
 
 def _feed_state(ctl: ControllerNode, stamp_ns: int, x: float, y: float) -> None:
     """Give the controller one odometry and joint state at rest at (x, y, 0), stamped ``stamp_ns``."""
-    from sensor_msgs.msg import JointState  # noqa: PLC0415
-
-    from asoc_ugv_sim.ros_params import ns_to_stamp  # noqa: PLC0415
-    from asoc_ugv_sim.simulator_node import joint_names  # noqa: PLC0415
-
     odom = Odometry()
     odom.header.frame_id = "odom"
     ns_to_stamp(stamp_ns, odom.header.stamp)
@@ -392,10 +391,6 @@ def _feed_state(ctl: ControllerNode, stamp_ns: int, x: float, y: float) -> None:
 
 
 def test_timer_mode_builds_paths_in_a_worker_and_the_latest_wins(context: Context) -> None:
-    import threading  # noqa: PLC0415
-
-    from rclpy.serialization import serialize_message  # noqa: PLC0415
-
     ctl = ControllerNode(context=context, parameter_overrides=vehicle_overrides({"history_depth": 250}))
     try:
         # history_depth is the depth of every publisher's history
@@ -442,8 +437,6 @@ def test_lockstep_builds_paths_at_the_tick(context: Context) -> None:
     ctl = ControllerNode(context=context, parameter_overrides=vehicle_overrides({"lockstep": True}))
     try:
         assert ctl._builder is None  # noqa: SLF001
-        from rclpy.serialization import serialize_message  # noqa: PLC0415
-
         poses = np.array([(0.0, 0.0, 0.0), (1.0, 0.0, 0.0)])
         ctl._on_path(serialize_message(poses_to_path(poses, None, "odom", 0, PathMsg, PoseStamped)))  # noqa: SLF001
         assert ctl._pending is not None and ctl._trajectory is None  # noqa: SLF001

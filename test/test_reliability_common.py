@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import conftest  # noqa: F401  (sets ROS_DOMAIN_ID and localhost discovery before rclpy loads)
+from conftest import wait_until
 import numpy as np
 import rclpy
 import yaml
@@ -144,13 +145,8 @@ class Probe:
 
 
 def wait(predicate: Callable[[], bool], timeout: float, period: float = 0.02) -> bool:
-    """Poll ``predicate`` until true or ``timeout`` [s] passes."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(period)
-    return bool(predicate())
+    """Poll ``predicate`` until true or ``timeout`` [s] passes (conftest's ``wait_until``, 20 ms polls)."""
+    return bool(wait_until(predicate, timeout, period))
 
 
 @contextmanager
