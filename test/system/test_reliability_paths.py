@@ -31,7 +31,7 @@ from conftest import CONFIG, Processes, executable
 from nav_msgs.msg import Odometry
 from nav_msgs.msg import Path as PathMsg
 from std_msgs.msg import Float64MultiArray, String
-from test_reliability_common import LATCHED, FakeVehicle, Probe, make_path, wait, yaw_of
+from reliability_common import LATCHED, FakeVehicle, Probe, make_path, wait, yaw_of
 
 COMMAND_RATE = 200.0  # [Hz] the controller's default control_rate
 COMMAND_TIMEOUT = 0.25  # [s] the simulator's default command_timeout
@@ -205,7 +205,7 @@ def test_non_finite_or_zero_quaternion_pose_is_rejected_and_the_current_path_goe
     status = system.wait_status(t, lambda st: st.startswith("rejected"))
     assert status is not None, system.log()[-1500:]
     assert f"pose {bad_index}" in status and why in status, status
-    assert f"path rejected: pose {bad_index}" in system.log()
+    assert wait(lambda: f"path rejected: pose {bad_index}" in system.log(), 10.0), system.log()[-2000:]
     # The path being tracked goes on: the reference keeps moving along +X.
     time.sleep(0.5)
     assert system.reference.last()[0] > ref_before[0] + 0.1, (ref_before, system.reference.last())
@@ -305,7 +305,7 @@ def test_path_far_away_is_led_to_from_the_current_pose_with_bounded_torque(syste
     far = [(p[0] + 1e6, p[1] + 1e6, 0.0), (p[0] + 1e6 + 1.0, p[1] + 1e6, 0.0)]
     t = system.send(make_path(far))
     assert system.wait_status(t, lambda st: st == "tracking"), system.log()[-1500:]
-    assert "prepending the current pose" in system.log()
+    assert wait(lambda: "prepending the current pose" in system.log(), 10.0), system.log()[-2000:]
     cmds = _keeps_commanding(system, 0.5)
     refs = np.array(system.reference.since(t))
     assert np.linalg.norm(refs[0, :2] - p[:2]) < 0.05, (refs[0], p)  # starts at the vehicle

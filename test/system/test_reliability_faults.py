@@ -36,7 +36,7 @@ from nav_msgs.msg import Odometry
 from nav_msgs.msg import Path as PathMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
-from test_reliability_common import LATCHED, Probe, diagnostic_values, make_path, wait
+from reliability_common import LATCHED, Probe, diagnostic_values, make_path, wait
 
 from asoc_ugv_sim.bag import BagReader, BagTruncatedError, read_odometry
 
@@ -138,7 +138,7 @@ def test_simulator_killed_controller_goes_stale_then_resumes_on_a_new_path(proce
         time.sleep(0.5)
         assert all(not np.any(c) for c in cmds.since(t_kill + zero_after + 0.05))  # zero from then on
         assert processes.get("controller").proc.poll() is None
-        assert "zero torque: odometry or joint states" in processes.log("controller")
+        assert wait(lambda: "zero torque: odometry or joint states" in processes.log("controller"), 10.0), processes.log("controller")[-2000:]
         print(f"simulator SIGKILL: controller stale after {stale_after * 1e3:.0f} ms, zero torque after "
               f"{zero_after * 1e3:.0f} ms (odom_timeout {ODOM_TIMEOUT * 1e3:.0f} ms)")
         # the same bound as for the simulator: timeout, one control period, delivery, the probe

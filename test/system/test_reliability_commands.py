@@ -30,7 +30,7 @@ from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
-from test_reliability_common import Probe, diagnostic_values, wait
+from reliability_common import Probe, diagnostic_values, wait
 
 N_CASTERS = 4
 TORQUE_LIMIT = 100.0  # [N m] the simulator's default torque_limit
@@ -228,7 +228,7 @@ def test_absurd_torque_is_clamped_to_the_limit_and_counted(sim: Sim) -> None:
     after = sim.counters()["torque_values_clamped"]
     # 5 values beyond +-100 per message (100 itself is not clamped), at 50 Hz.
     assert after > before and (after - before) % 5 == 0, (before, after)
-    assert "torque command clamped to +-100 N m" in sim.log()
+    assert wait(lambda: "torque command clamped to +-100 N m" in sim.log(), 10.0), sim.log()[-2000:]
     sim.reset()  # 100 N m per wheel for 0.3 s spins the wheels up far; the brake would take a while
     assert sim.alive()
 

@@ -524,7 +524,7 @@ def test_controller_stale_odometry_rejections_and_empty_path(processes: Processe
         assert wait(lambda: obs.last("/controller/status") == "stale_odometry", 10.0), obs.last("/controller/status")
         time.sleep(0.1)
         assert obs.last("/wheel_torque_controller/commands") == [0.0] * (2 * N)
-        assert "zero torque: odometry or joint states" in processes.log("controller")
+        assert wait_until(lambda: "zero torque: odometry or joint states" in processes.log("controller"), 10.0), processes.log("controller")[-2000:]
 
         # It comes back, 0.4 m along. The path was aborted when the state went stale (its
         # reference ran on without the vehicle): the controller holds where the vehicle is
@@ -534,7 +534,7 @@ def test_controller_stale_odometry_rejections_and_empty_path(processes: Processe
         feeder = threading.Thread(target=feed, daemon=True)
         feeder.start()
         assert wait(lambda: obs.last("/controller/status") == "idle", 10.0), obs.last("/controller/status")
-        assert "path aborted" in processes.log("controller")
+        assert wait_until(lambda: "path aborted" in processes.log("controller"), 10.0), processes.log("controller")[-2000:]
         path_pub.publish(_path_msg("odom", []))
         assert wait(lambda: obs.last("/controller/status") == "idle", 10.0), obs.last("/controller/status")
         time.sleep(0.2)
@@ -553,12 +553,12 @@ def test_controller_stale_odometry_rejections_and_empty_path(processes: Processe
         assert wait(lambda: any(r[4] > 0.0 for r in obs.get("/controller/reference")), 10.0)
         first_ref = next(r for r in obs.get("/controller/reference") if r[4] > 0.0)
         assert 0.4 <= first_ref[1] < 0.5, first_ref  # moving on from where the vehicle is
-        assert "prepending the current pose" in processes.log("controller")
+        assert wait_until(lambda: "prepending the current pose" in processes.log("controller"), 10.0), processes.log("controller")[-2000:]
     finally:
         feeding.clear()
         feeder.join(timeout=5.0)
     assert processes.stop("controller") == 0
-    assert "path rejected" in processes.log("controller")
+    assert wait_until(lambda: "path rejected" in processes.log("controller"), 10.0), processes.log("controller")[-2000:]
 
 
 # -- wall-clock closed loop, zero torque on shutdown ---------------------------------------------

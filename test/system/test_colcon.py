@@ -32,7 +32,7 @@ from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 PACKAGE = "asoc_ugv"
 PYTHON = f"python{sys.version_info.major}.{sys.version_info.minor}"
 COPIED = ("package.xml", "setup.py", "setup.cfg", "resource", "config", "asoc_ugv_sim", "asoc_ugv_control", "launch")

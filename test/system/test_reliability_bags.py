@@ -41,7 +41,7 @@ import numpy as np
 import pytest
 from conftest import Processes, executable
 from std_msgs.msg import Float64MultiArray
-from test_reliability_common import Probe, wait
+from reliability_common import Probe, wait
 
 from asoc_ugv_sim.bag import BagReader, BagWriter, read_float64_arrays
 

@@ -23,7 +23,7 @@ import pytest
 from conftest import CONFIG, Processes, executable
 from nav_msgs.msg import Path as PathMsg
 from std_msgs.msg import Float64MultiArray, String
-from test_reliability_common import LATCHED, FakeVehicle, Probe, joint_names, make_path, wait
+from reliability_common import LATCHED, FakeVehicle, Probe, joint_names, make_path, wait
 
 N_CASTERS = 4
 ODOM_TIMEOUT = 0.25  # [s] the controller's default odom_timeout
@@ -130,7 +130,7 @@ def test_controller_without_odometry_commands_zero_torque(processes: Processes) 
         time.sleep(0.5)
         cmds = np.array(commands.since(t))
         assert len(cmds) > 20 and np.all(cmds == 0.0)
-        assert "zero torque: no odometry or joint states yet" in processes.log("controller")
+        assert wait(lambda: "zero torque: no odometry or joint states yet" in processes.log("controller"), 10.0), processes.log("controller")[-2000:]
 
 
 def test_stale_odometry_means_zero_torque_and_stale_status(ctl: Ctl) -> None:
@@ -139,7 +139,7 @@ def test_stale_odometry_means_zero_torque_and_stale_status(ctl: Ctl) -> None:
     ctl.vehicle.set(age=1.0)  # stamps 1 s old (> odom_timeout 0.25 s)
     assert wait(lambda: ctl.status.last() == "stale_odometry", 5.0), ctl.status.messages[-3:]
     assert ctl.wait_torque(np.zeros(8), 2.0)
-    assert "s old (> odom_timeout 0.25 s)" in ctl.log()
+    assert wait(lambda: "s old (> odom_timeout 0.25 s)" in ctl.log(), 10.0), ctl.log()[-2000:]
     assert all(np.array_equal(c, ctl.tau_ref) or not np.any(c) for c in ctl.commands_since(t))
     ctl.restore()
 

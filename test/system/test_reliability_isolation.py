@@ -27,7 +27,7 @@ import time
 from pathlib import Path
 
 from conftest import CONFIG, DOMAIN_ID, Processes, executable
-from test_reliability_common import Probe, wait
+from reliability_common import Probe, wait
 
 from asoc_ugv_control.process_group import isolated_ros_env
 
@@ -143,5 +143,5 @@ def test_the_demo_and_the_tests_run_on_an_isolated_domain() -> None:
         assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
         assert "ROS_LOCALHOST_ONLY" not in env
     assert os.environ["ROS_DOMAIN_ID"] == str(DOMAIN_ID) and os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
-    demo = Path(__file__).resolve().parents[1] / "asoc_ugv_control" / "demo.py"
+    demo = Path(__file__).resolve().parents[2] / "asoc_ugv_control" / "demo.py"
     assert "env = isolated_ros_env(args.domain_id)" in demo.read_text()  # every process of the demo gets it

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pytest
 from conftest import executable
-from test_reliability_common import write_params
+from reliability_common import write_params
 
 NODES = ("simulator", "controller")
 

@@ -18,7 +18,7 @@ import yaml
 
 from asoc_ugv_sim.params import ParameterError, VehicleParams, load_params_section, load_vehicle_params
 
-CONFIG = Path(__file__).resolve().parents[1] / "config" / "asoc_ugv.yaml"
+CONFIG = Path(__file__).resolve().parents[2] / "config" / "asoc_ugv.yaml"
 
 #: Scalars that must be strictly positive: masses, inertias of bodies, lengths that are
 #: denominators or define the geometry (L_S, L_O, r), and the gear ratio.

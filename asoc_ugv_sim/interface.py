@@ -1,0 +1,79 @@
+"""Names of the ROS interface, in one place: topics, services, joints and frames.
+
+Nodes, tools, the analysis and the tests import these instead of spelling the
+names again. Topic names are relative (``odom``) where the nodes create them,
+so that ``__ns:=/robot1`` moves a whole vehicle; the ``*_TOPIC`` constants with a
+leading slash are the names a bag or a tool sees for a vehicle at the root.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "BASE_FRAME",
+    "CLOCK_TOPIC",
+    "COMMAND",
+    "COMMAND_TOPIC",
+    "DIAGNOSTICS",
+    "DIAGNOSTICS_TOPIC",
+    "JOINT_STATES",
+    "JOINT_STATES_TOPIC",
+    "ODOM",
+    "ODOM_FRAME",
+    "ODOM_TOPIC",
+    "PATH",
+    "PATH_TOPIC",
+    "REFERENCE_FRAME",
+    "REFERENCE_TOPIC",
+    "RESET_TOPIC",
+    "STATUS_TOPIC",
+    "TRACKING_ERROR_TOPIC",
+    "WHEEL_ODOM",
+    "WHEEL_ODOM_TOPIC",
+    "WHEEL_SIDES",
+    "joint_names",
+    "swivel_joint_names",
+    "wheel_joint_names",
+]
+
+# Relative names, as the nodes create them (a namespace moves them).
+ODOM = "odom"  # nav_msgs/Odometry, ground truth
+WHEEL_ODOM = "wheel_odom"  # nav_msgs/Odometry, dead reckoning from the wheels
+JOINT_STATES = "joint_states"  # sensor_msgs/JointState
+COMMAND = "wheel_torque_controller/commands"  # std_msgs/Float64MultiArray, 2n wheel torques [N m]
+PATH = "path"  # nav_msgs/Path, transient local
+DIAGNOSTICS = "diagnostics"  # diagnostic_msgs/DiagnosticArray
+
+# Absolute names of a vehicle at the root (what a bag of the main job holds).
+ODOM_TOPIC = "/" + ODOM
+WHEEL_ODOM_TOPIC = "/" + WHEEL_ODOM
+JOINT_STATES_TOPIC = "/" + JOINT_STATES
+COMMAND_TOPIC = "/" + COMMAND
+PATH_TOPIC = "/" + PATH
+DIAGNOSTICS_TOPIC = "/" + DIAGNOSTICS
+CLOCK_TOPIC = "/clock"  # rosgraph_msgs/Clock, always absolute
+REFERENCE_TOPIC = "/controller/reference"  # the controller's private ~/reference
+TRACKING_ERROR_TOPIC = "/controller/tracking_error"  # ~/tracking_error
+STATUS_TOPIC = "/controller/status"  # ~/status
+RESET_TOPIC = "/simulator/reset"  # the simulator's private ~/reset service
+
+# Frames (REP 105).
+ODOM_FRAME = "odom"
+BASE_FRAME = "base_link"
+REFERENCE_FRAME = "base_link_desired"  # child frame of /controller/reference
+
+WHEEL_SIDES = ("right", "left")  # order of a caster's two wheels in every 2n vector
+
+
+def swivel_joint_names(n: int) -> list[str]:
+    """The n swivel joints, caster 0 first."""
+    return [f"caster{i}_swivel_joint" for i in range(n)]
+
+
+def wheel_joint_names(n: int) -> list[str]:
+    """The 2n wheel joints: right then left wheel of caster 0, then caster 1, ... (the torque order)."""
+    return [f"caster{i}_{side}_wheel_joint" for i in range(n) for side in WHEEL_SIDES]
+
+
+def joint_names(n: int) -> list[str]:
+    """Every joint of ``/joint_states``, in the order the simulator publishes them: swivels, then wheels."""
+    return swivel_joint_names(n) + wheel_joint_names(n)
