@@ -9,7 +9,7 @@ ros2_control's forward effort controller takes them) and publishes
   ``base_link`` (REP 105);
 * ``/wheel_odom`` (nav_msgs/Odometry): dead reckoning from the wheel angle
   increments and the swivel angles only (eq. (5) inverted by least squares, see
-  :class:`WheelOdometry`);
+  :class:`asoc_ugv_sim.wheel_odometry.WheelOdometry`);
 * ``/joint_states`` (sensor_msgs/JointState): n swivel joints (``alpha_i - phi``
   wrapped, rate, effort 0) then 2n wheel joints (angle, rate, applied torque);
 * ``/clock`` in the ``sim`` and ``lockstep`` time modes; ``/diagnostics``.
@@ -40,7 +40,7 @@ arrived) is dropped and the wheels are braked (``brake_torque``, ``brake_gain``)
 until the vehicle stands, then the torque is zero; a message of the wrong length or with a non-finite
 value is rejected (throttled warning, counted; in lockstep the period runs with
 zero torque, so that the loop goes on); values beyond ``torque_limit`` are
-clamped and counted.
+clamped and counted. These rules are ROS-free, in :mod:`asoc_ugv_sim.command_gate`.
 """
 
 from __future__ import annotations
@@ -48,13 +48,13 @@ from __future__ import annotations
 import array
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import Odometry
-from numba import njit
 from rclpy.clock import Clock as RosClock
 from rclpy.clock import ClockType
 from rclpy.node import Node
@@ -64,37 +64,31 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from ._kernels import _solve3_sym
+from . import interface
+from .command_gate import CommandGate, CommandTimeout
 from .model import AsocModel, wrap_angle
-from .params import ParameterError, VehicleParams
+from .params import ParameterError
 from .ros_params import config_help, declare_config, declare_vehicle_params, ns_to_stamp, param, run_node, vehicle_help
+from .wheel_odometry import WheelOdometry
 
-__all__ = ["CommandGate", "SimulatorConfig", "SimulatorNode", "WheelOdometry", "joint_names", "main"]
+__all__ = ["SimulatorConfig", "SimulatorNode", "main"]
 
 TIME_MODES = ("wall", "sim", "lockstep")
-_BRAKE_HOLD_SPEED = 1e-3  # [rad/s] wheel speed below which a braked wheel counts as stopped
-ODOM_FRAME = "odom"
-BASE_FRAME = "base_link"
-
-
-def joint_names(n: int) -> list[str]:
-    """JointState names for n casters: n swivel joints, then right/left wheel of each caster."""
-    names = [f"caster{i}_swivel_joint" for i in range(n)]
-    for i in range(n):
-        names += [f"caster{i}_right_wheel_joint", f"caster{i}_left_wheel_joint"]
-    return names
+_RTF_WARN = 0.95  # wall/sim: /diagnostics warns below this real-time factor
 
 
 @dataclass(frozen=True)
 class SimulatorConfig:
     """Parameters of the simulator node (read once at start-up)."""
 
-    time_mode: str = param("wall", "time source and pacing: wall, sim (publishes /clock) or lockstep", choices=TIME_MODES)
+    time_mode: str = param("wall", "time source and pacing: wall, sim (publishes /clock) or lockstep",
+                           choices=TIME_MODES)
     model: str = param("exact", "dynamics variant of the plant", choices=("exact", "paper"))
     physics_rate: float = param(1000.0, "RK4 integration rate", unit="Hz", lo=10.0, hi=100000.0)
     lockstep_period: float = param(0.005, "lockstep: simulated time per command (a whole number of physics steps)",
                                    unit="s", lo=1e-4, hi=1.0)
-    publish_rate: float = param(100.0, "wall/sim: rate of /odom, /wheel_odom, /joint_states", unit="Hz", lo=1.0, hi=1000.0)
+    publish_rate: float = param(100.0, "wall/sim: rate of /odom, /wheel_odom, /joint_states", unit="Hz",
+                                lo=1.0, hi=1000.0)
     clock_rate: float = param(200.0, "sim: rate of /clock (keep it >= the controller's control_rate)", unit="Hz",
                               lo=1.0, hi=1000.0)
     command_timeout: float = param(0.25, "wall/sim: a command older than this means zero torque", unit="s",
@@ -144,150 +138,126 @@ class SimulatorConfig:
         return max(self.publish_rate, self.clock_rate) if self.time_mode == "sim" else self.publish_rate
 
 
-class WheelOdometry:
-    """Dead reckoning from wheel angle increments and swivel angles (no ground truth used).
+class _Pacer:
+    """Real-time pacing of the physics steps (wall and sim modes): which steps are due, slips, lateness.
 
-    In the body frame (phi = 0, swivel angles ``beta_i = alpha_i - phi``) the
-    wheel speeds are linear in the body velocity ``v = (v_x, v_y, w)``,
-    ``omega = A G v`` (eq. (5); for caster i at ``p_i = (p_x, p_y)``, with
-    ``c = cos beta_i``, ``s = sin beta_i``, ``h = L_S / 2``)::
+    Step k (counted from 0) is due at wall time ``wall0 + (k + 1) dt``. ROS-free: the
+    node passes ``time.monotonic()`` readings [s] and its step counter.
 
-        u_i = c v_x + s v_y + (p_x s - p_y c) w           # swivel point speed along c1
-        a_i = (-s v_x + c v_y + (p_x c + p_y s) w) / L_O  # alpha_dot_i, eq. (2)
-        omega_ir = (u_i + h a_i) / r,  omega_il = (u_i - h a_i) / r   # eq. (1)
-
-    :meth:`update` takes the wheel angle increments over ``dt`` (what encoders
-    give) and the swivel angles at both ends, estimates ``v = pinv(A G) omega``
-    by least squares at the mid swivel angles, and integrates the pose with the
-    mid-step heading. With n >= 2 casters ``A G`` has full column rank, so on a
-    no-slip vehicle the estimate is exact up to the O(dt^2) integration error.
+    Parameters
+    ----------
+    physics_rate : float
+        [Hz], ``1 / dt``.
+    tick_period : float
+        Period of the pacing timer [s]: a step computed at a tick may be that much late by design.
+    max_catchup : float
+        Most simulated time [s] computed in one go; beyond it the simulation slips.
+    wall0 : float
+        Pacing origin, a ``time.monotonic()`` reading [s].
     """
 
-    def __init__(self, params: VehicleParams) -> None:
-        pts = params.mount_points
-        self.n = params.n_casters
-        self._px = np.ascontiguousarray(pts[:, 0])
-        self._py = np.ascontiguousarray(pts[:, 1])
-        self._r = params.wheel_radius
-        self._h_lo = 0.5 * params.wheel_split / params.caster_offset
-        self._m = np.empty((2 * self.n, 3))
-        self.pose = np.zeros(3)  # X [m], Y [m], phi [rad] in odom
-        self.velocity = np.zeros(3)  # v_x [m/s], v_y [m/s], w [rad/s] in base_link
+    def __init__(self, physics_rate: float, tick_period: float, max_catchup: float, wall0: float) -> None:
+        self.rate = physics_rate  # [Hz]
+        self.dt = 1.0 / physics_rate  # [s]
+        self.tick_period = tick_period  # [s]
+        self.cap = max(1, int(max_catchup * physics_rate))  # [steps]
+        # A step computed at a tick may be up to one tick period after its due time by design;
+        # it is late if it comes more than one physics period after that.
+        self.allowed = tick_period + self.dt  # [s]
+        self.wall0 = wall0  # [s], moves on at each slip
+        self.slip_ns = 0  # simulated time given up to slips [ns]
+        self.slips = 0
+        self.late = 0  # late steps since the start
+        self.late_window = 0  # late steps in the current diagnostics window
+        self.max_lateness = 0.0  # [s] in the current window
 
-    def reset(self, pose: np.ndarray | tuple[float, float, float]) -> None:
-        """Restart at ``pose`` (3,), at rest."""
-        self.pose[:] = pose
-        self.velocity[:] = 0.0
+    def due(self, now: float, k: int) -> tuple[int, int]:
+        """Return (steps to compute now, steps skipped by a slip) at wall time ``now`` [s] after step ``k``.
 
-    def jacobian(self, swivel: np.ndarray) -> np.ndarray:
-        """``A G`` at phi = 0: wheel speeds (2n,) [rad/s] = this (2n, 3) @ body velocity. A view, reused."""
-        c = np.cos(swivel)
-        s = np.sin(swivel)
-        m = self._m
-        px, py, hl, r = self._px, self._py, self._h_lo, self._r
-        u_w = px * s - py * c
-        a_w = px * c + py * s
-        m[0::2, 0] = (c - hl * s) / r
-        m[0::2, 1] = (s + hl * c) / r
-        m[0::2, 2] = (u_w + hl * a_w) / r
-        m[1::2, 0] = (c + hl * s) / r
-        m[1::2, 1] = (s - hl * c) / r
-        m[1::2, 2] = (u_w - hl * a_w) / r
-        return m
-
-    def body_velocity(self, wheel_speeds: np.ndarray, swivel: np.ndarray) -> np.ndarray:
-        """Least-squares body velocity (3,) from wheel speeds (2n,) at swivel angles (n,)."""
-        m = self.jacobian(swivel)
-        return np.linalg.solve(m.T @ m, m.T @ wheel_speeds)
-
-    def update(self, dtheta: np.ndarray, swivel0: np.ndarray, swivel1: np.ndarray, dt: float) -> None:
-        """Integrate one interval ``dt`` [s] with wheel angle increments ``dtheta`` (2n,) [rad].
-
-        Compiled (the simulator calls it at every physics step); :meth:`body_velocity`
-        is the same least-squares estimate in numpy, which the tests compare it with.
+        Too far behind real time (an overloaded machine, a suspended process), the steps
+        beyond ``max_catchup`` are given up: the pacing origin moves on by that much,
+        counted as late steps and one slip.
         """
-        _odometry_step(self.pose, self.velocity, dtheta, swivel0, swivel1, dt, self._px, self._py, self._r, self._h_lo)
+        due = int((now - self.wall0) * self.rate) - k
+        if due <= self.cap:
+            return max(due, 0), 0
+        skipped = due - self.cap
+        self.wall0 += skipped * self.dt
+        self.slip_ns += round(skipped * self.dt * 1e9)
+        self.slips += 1
+        self.late += skipped
+        self.late_window += skipped
+        return self.cap, skipped
+
+    def record(self, now: float, k: int) -> None:
+        """Step ``k`` was computed at wall time ``now`` [s]: count it late if it is."""
+        lateness = now - (self.wall0 + k * self.dt)
+        if lateness > self.allowed:
+            self.late += 1
+            self.late_window += 1
+        self.max_lateness = max(self.max_lateness, lateness)
+
+    def new_window(self) -> None:
+        """Start a diagnostics window (late steps and maximum lateness from zero)."""
+        self.late_window = 0
+        self.max_lateness = 0.0
 
 
-@njit(cache=True, nogil=True)
-def _odometry_step(pose, vel, dtheta, sw0, sw1, dt, px, py, r, hl):  # noqa: ANN001, ANN202, PLR0913
-    """Least-squares body velocity from wheel increments at the mid swivel angles, then a midpoint pose step."""
-    a00 = a01 = a02 = a11 = a12 = a22 = 0.0
-    b0 = b1 = b2 = 0.0
-    two_pi = 2.0 * math.pi
-    for i in range(px.shape[0]):
-        d = sw1[i] - sw0[i]
-        d = d - two_pi * math.floor((d + math.pi) / two_pi)  # wrapped to [-pi, pi)
-        beta = sw0[i] + 0.5 * d
-        c = math.cos(beta)
-        s = math.sin(beta)
-        u_w = px[i] * s - py[i] * c
-        a_w = px[i] * c + py[i] * s
-        for side in range(2):
-            sign = 1.0 if side == 0 else -1.0  # right wheel +, left wheel -
-            m0 = (c - sign * hl * s) / r
-            m1 = (s + sign * hl * c) / r
-            m2 = (u_w + sign * hl * a_w) / r
-            w = dtheta[2 * i + side] / dt
-            a00 += m0 * m0
-            a01 += m0 * m1
-            a02 += m0 * m2
-            a11 += m1 * m1
-            a12 += m1 * m2
-            a22 += m2 * m2
-            b0 += m0 * w
-            b1 += m1 * w
-            b2 += m2 * w
-    _solve3_sym(a00, a01, a02, a11, a12, a22, b0, b1, b2, vel)  # normal equations, SPD
-    vx = vel[0]
-    vy = vel[1]
-    wz = vel[2]
-    dphi = wz * dt
-    heading = pose[2] + 0.5 * dphi
-    ch = math.cos(heading)
-    sh = math.sin(heading)
-    pose[0] += (ch * vx - sh * vy) * dt
-    pose[1] += (sh * vx + ch * vy) * dt
-    phi = pose[2] + dphi
-    pose[2] = math.pi - (math.pi - phi) % two_pi  # wrapped to (-pi, pi]
+def _odometry_message() -> Odometry:
+    """Make an Odometry message in ``odom`` -> ``base_link`` (REP 105), to be refilled."""
+    msg = Odometry()
+    msg.header.frame_id = interface.ODOM_FRAME
+    msg.child_frame_id = interface.BASE_FRAME
+    return msg
 
 
-class CommandGate:
-    """Checks of incoming torque commands: length, finiteness, clamping; counts what it refused or changed."""
+def _fill_odometry(msg: Odometry, stamp_ns: int, pose: Sequence[float], twist: Sequence[float]) -> None:
+    """Stamp ``msg`` and set its pose (X [m], Y [m], yaw [rad]) and body twist (v_x [m/s], v_y [m/s], w [rad/s])."""
+    ns_to_stamp(stamp_ns, msg.header.stamp)
+    p = msg.pose.pose
+    p.position.x = float(pose[0])
+    p.position.y = float(pose[1])
+    half = 0.5 * float(pose[2])
+    p.orientation.z = math.sin(half)
+    p.orientation.w = math.cos(half)
+    t = msg.twist.twist
+    t.linear.x = float(twist[0])
+    t.linear.y = float(twist[1])
+    t.angular.z = float(twist[2])
 
-    def __init__(self, n_torques: int, limit: float) -> None:
-        self.n = n_torques
-        self.limit = limit
-        self.tau = np.zeros(n_torques)  # last accepted command [N m], clamped
-        self.accepted = 0
-        self.rejected_length = 0
-        self.rejected_nonfinite = 0
-        self.clamped_values = 0
-        self.clamped_messages = 0
-        self.last_clamped = False  # the last accepted command had values clamped
 
-    def check(self, data: Any) -> str | None:
-        """Accept ``data`` into :attr:`tau` and return None, or return why it is rejected."""
-        values = np.frombuffer(data, dtype=np.float64) if isinstance(data, array.array) else np.asarray(data, float)
-        if values.shape != (self.n,):
-            self.rejected_length += 1
-            return f"expected {self.n} torques, got {values.size}"
-        if not np.isfinite(values).all():
-            self.rejected_nonfinite += 1
-            bad = int(np.argmax(~np.isfinite(values)))
-            return f"torque {bad} is {float(values[bad])!r}"
-        over = int(np.count_nonzero(np.abs(values) > self.limit))
-        self.last_clamped = over > 0
-        if over:
-            self.clamped_values += over
-            self.clamped_messages += 1
-        np.clip(values, -self.limit, self.limit, out=self.tau)
-        self.accepted += 1
-        return None
+def _fill_joints(msg: JointState, buf: np.ndarray, position: tuple[Any, np.ndarray], velocity: tuple[Any, np.ndarray],
+                 torque: np.ndarray) -> None:
+    """Set a JointState's arrays: n swivel joints then 2n wheel joints, in ``buf`` (3n,) as scratch.
 
-    @property
-    def rejected(self) -> int:
-        return self.rejected_length + self.rejected_nonfinite
+    ``position`` is (swivel angles [rad], wheel angles [rad]), ``velocity`` their rates
+    [rad/s]; the effort is 0 for the swivels and ``torque`` [N m] for the wheels.
+    """
+    n = buf.shape[0] // 3
+    buf[:n], buf[n:] = position
+    msg.position = array.array("d", buf.tobytes())
+    buf[:n], buf[n:] = velocity
+    msg.velocity = array.array("d", buf.tobytes())
+    buf[:n] = 0.0
+    buf[n:] = torque
+    msg.effort = array.array("d", buf.tobytes())
+
+
+def _physics_status(name: str, stats: dict[str, float | int | str], lockstep: bool) -> DiagnosticStatus:
+    """Build the /diagnostics status from :meth:`SimulatorNode.statistics`: WARN on late steps or a slow wall clock."""
+    rtf = float(stats["real_time_factor"])
+    late_window = stats["late_steps_window"]
+    status = DiagnosticStatus()
+    status.name = name
+    status.hardware_id = "asoc_ugv_sim"
+    late = late_window > 0 or (not lockstep and rtf < _RTF_WARN)
+    status.level = DiagnosticStatus.WARN if late else DiagnosticStatus.OK
+    if lockstep:
+        status.message = f"lockstep, {rtf:.2f} x real time"
+    else:
+        status.message = f"real-time factor {rtf:.2f}, {late_window} late steps"
+    status.values = [KeyValue(key=k, value=f"{v:.6g}" if isinstance(v, float) else str(v)) for k, v in stats.items()]
+    return status
 
 
 class SimulatorNode(Node):
@@ -303,21 +273,24 @@ class SimulatorNode(Node):
         self._lockstep = cfg.time_mode == "lockstep"
         self._sim_stamps = cfg.time_mode != "wall"
 
-        # state and preallocated work arrays
+        # state and preallocated work arrays; the split views stay valid (x is only written in place)
         self._x0 = self.model.initial_state(
             pose=(cfg.initial_x, cfg.initial_y, cfg.initial_yaw),
             caster_headings=cfg.initial_yaw + cfg.initial_swivel,
         )
         self._x = self._x0.copy()
         self._x_prev = np.empty_like(self._x)
+        self._state = self.model.split(self._x)  # pose, velocity, alpha, wheel angles
+        self._state_prev = self.model.split(self._x_prev)
         self._zero = np.zeros(2 * n)
         self._applied = self._zero  # torque applied during the last step [N m] (a view, not a copy)
         self._swivel0 = np.empty(n)
         self._swivel1 = np.empty(n)
         self._dtheta = np.empty(2 * n)
         self._odometry = WheelOdometry(self.vehicle)
-        self._odometry.reset(self._x0[0:3])
+        self._odometry.reset(self.model.split(self._x0)[0])
         self._gate = CommandGate(2 * n, cfg.torque_limit)
+        self._timeout = CommandTimeout(2 * n, cfg.command_timeout * cfg.physics_rate, cfg.brake_torque, cfg.brake_gain)
 
         # Load the compiled kernels now (numba: seconds on first use), not in the first tick.
         scratch = self._x0.copy()
@@ -327,21 +300,11 @@ class SimulatorNode(Node):
 
         # time: step counter k, t = k dt
         self._k = 0
-        self._cmd_k: int | None = None  # step at which the last accepted command arrived
-        self._timeout_steps = cfg.command_timeout * cfg.physics_rate
-        self._timed_out = True
-        self._timeouts = 0
         self._resets = 0
-        self._wall0 = time.monotonic()  # pacing origin: step k is due at _wall0 + (k + 1) dt
-        # wall mode: stamp = _ros0 + slip + t, from the system clock (the simulator is the clock
-        # source of the sim and lockstep modes, so its own use_sim_time must not matter)
+        # wall/sim pacing; in wall mode stamp = _ros0 + slip + t, from the system clock (the simulator
+        # is the clock source of the sim and lockstep modes, so its own use_sim_time must not matter)
+        self._pacer = _Pacer(cfg.physics_rate, 1.0 / cfg.tick_rate, cfg.max_catchup, time.monotonic())
         self._ros0_ns = RosClock(clock_type=ClockType.SYSTEM_TIME).now().nanoseconds
-        self._slip_ns = 0
-        self._slips = 0
-        self._tick_period = 1.0 / cfg.tick_rate
-        self._late = 0
-        self._late_window = 0
-        self._max_lateness = 0.0
         self._window_wall = time.monotonic()
         self._window_k = 0
         self._rtf = float("nan")
@@ -350,36 +313,7 @@ class SimulatorNode(Node):
         self._last_publish_wall = 0.0
         self._waiting_since: float | None = None
         self._commands_since_start = 0
-
-        # messages, built once and refilled
-        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        # Publishers keep history_depth samples: a reliable KEEP_LAST writer drops what a slow
-        # reader (a recorder on a loaded machine, lock-step at several hundred states/s) has not
-        # acknowledged yet; 10 would be 15 ms of lock-step output.
-        out = QoSProfile(depth=cfg.history_depth, reliability=ReliabilityPolicy.RELIABLE)
-        self._pub_odom = self.create_publisher(Odometry, "odom", out)
-        self._pub_wheel_odom = self.create_publisher(Odometry, "wheel_odom", out)
-        self._pub_joints = self.create_publisher(JointState, "joint_states", out)
-        self._pub_diag = self.create_publisher(DiagnosticArray, "diagnostics", out)
-        self._pub_clock = self.create_publisher(Clock, "/clock", out) if self._sim_stamps else None
-        self._odom_msg = self._make_odom()
-        self._wheel_odom_msg = self._make_odom()
-        self._joint_msg = JointState()
-        self._joint_msg.name = joint_names(n)
-        self._clock_msg = Clock()
-        self._buf = np.empty(3 * n)
-
-        self.create_subscription(Float64MultiArray, "wheel_torque_controller/commands", self._on_command, qos)
-        self.create_service(Trigger, "~/reset", self._on_reset)
-        # Timers on the steady clock: pacing is wall time whatever use_sim_time says.
-        steady = RosClock(clock_type=ClockType.STEADY_TIME)
-        if self._lockstep:
-            self.create_timer(min(0.1, cfg.discovery_period), self._on_lockstep_timer, clock=steady)
-        else:
-            self.create_timer(self._tick_period, self._on_tick, clock=steady)
-        self.create_timer(cfg.diagnostics_period, self._on_diagnostics, clock=steady)
-        if cfg.log_period > 0.0:
-            self.create_timer(cfg.log_period, self._log_status, clock=steady)
+        self._create_interfaces()
 
         self.get_logger().info(
             f"simulator: {n} casters, model {cfg.model}, time mode {cfg.time_mode}, physics {cfg.physics_rate:g} Hz"
@@ -389,6 +323,38 @@ class SimulatorNode(Node):
         if self._lockstep:
             self._publish_state()
             self._waiting_since = time.monotonic()
+
+    def _create_interfaces(self) -> None:
+        """Create the publishers, messages (built once, refilled), the command subscription, service and timers."""
+        cfg = self.config
+        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        # Publishers keep history_depth samples: a reliable KEEP_LAST writer drops what a slow
+        # reader (a recorder on a loaded machine, lock-step at several hundred states/s) has not
+        # acknowledged yet; 10 would be 15 ms of lock-step output.
+        out = QoSProfile(depth=cfg.history_depth, reliability=ReliabilityPolicy.RELIABLE)
+        self._pub_odom = self.create_publisher(Odometry, interface.ODOM, out)
+        self._pub_wheel_odom = self.create_publisher(Odometry, interface.WHEEL_ODOM, out)
+        self._pub_joints = self.create_publisher(JointState, interface.JOINT_STATES, out)
+        self._pub_diag = self.create_publisher(DiagnosticArray, interface.DIAGNOSTICS, out)
+        self._pub_clock = self.create_publisher(Clock, interface.CLOCK_TOPIC, out) if self._sim_stamps else None
+        self._odom_msg = _odometry_message()
+        self._wheel_odom_msg = _odometry_message()
+        self._joint_msg = JointState()
+        self._joint_msg.name = interface.joint_names(self.n)
+        self._clock_msg = Clock()
+        self._buf = np.empty(3 * self.n)
+
+        self.create_subscription(Float64MultiArray, interface.COMMAND, self._on_command, qos)
+        self.create_service(Trigger, "~/reset", self._on_reset)
+        # Timers on the steady clock: pacing is wall time whatever use_sim_time says.
+        steady = RosClock(clock_type=ClockType.STEADY_TIME)
+        if self._lockstep:
+            self.create_timer(min(0.1, cfg.discovery_period), self._on_lockstep_timer, clock=steady)
+        else:
+            self.create_timer(self._pacer.tick_period, self._on_tick, clock=steady)
+        self.create_timer(cfg.diagnostics_period, self._on_diagnostics, clock=steady)
+        if cfg.log_period > 0.0:
+            self.create_timer(cfg.log_period, self._log_status, clock=steady)
 
     # -- time ----------------------------------------------------------------------------------
 
@@ -401,93 +367,61 @@ class SimulatorNode(Node):
         t_ns = round(self._k * 1e9 / self.config.physics_rate)
         if self._sim_stamps:
             return t_ns
-        return self._ros0_ns + self._slip_ns + t_ns
+        return self._ros0_ns + self._pacer.slip_ns + t_ns
 
     # -- physics -------------------------------------------------------------------------------
 
     def _step(self, tau: np.ndarray) -> None:
         """One physics step under ``tau`` with the wheel odometry update."""
-        x = self._x
-        n = self.n
-        np.copyto(self._x_prev, x)
-        self.model.step(x, tau, self._dt)
-        prev = self._x_prev
-        np.subtract(prev[6 : 6 + n], prev[2], out=self._swivel0)
-        np.subtract(x[6 : 6 + n], x[2], out=self._swivel1)
-        np.subtract(x[6 + n :], prev[6 + n :], out=self._dtheta)
+        pose, _, alpha, wheels = self._state
+        pose0, _, alpha0, wheels0 = self._state_prev
+        np.copyto(self._x_prev, self._x)
+        self.model.step(self._x, tau, self._dt)
+        np.subtract(alpha0, pose0[2], out=self._swivel0)  # swivel angles alpha_i - phi, not wrapped
+        np.subtract(alpha, pose[2], out=self._swivel1)
+        np.subtract(wheels, wheels0, out=self._dtheta)
         self._odometry.update(self._dtheta, self._swivel0, self._swivel1, self._dt)
         self._applied = tau
         self._k += 1
 
-    def _command_for_step(self) -> np.ndarray:
-        """The torque for the step starting at step ``_k``: the last command, or the brake once it timed out.
+    def _wheel_speeds(self) -> np.ndarray:
+        """Wheel speeds (2n,) [rad/s] of the current state, eqs. (1)-(5) (a new array)."""
+        return self.model.caster_rates(self._x)[1]
 
-        On a command timeout the command is dropped and the simulated motor drivers brake,
-        as real drivers do when their command stream stops (the ideal no-slip vehicle has no
-        friction: with zero torque it would coast on for ever): each wheel gets
-        ``-brake_gain * omega`` clipped to ``+-brake_torque``, which stops the vehicle and
-        fades to zero with it (exactly zero once every wheel is below 1e-3 rad/s).
-        ``brake_torque = 0`` coasts.
-        """
-        if self._cmd_k is None or self._k - self._cmd_k >= self._timeout_steps:
-            if not self._timed_out and self._cmd_k is not None:
-                self._timeouts += 1
-                self.get_logger().warning(
-                    f"no torque command for {self.config.command_timeout:g} s: command dropped, braking",
-                    throttle_duration_sec=5.0,
-                )
-            self._timed_out = True
-            if self.config.brake_torque <= 0.0:
-                return self._zero
-            _, omega = self.model.caster_rates(self._x)
-            omega[np.abs(omega) < _BRAKE_HOLD_SPEED] = 0.0  # stopped: the brake holds, no torque
-            omega *= -self.config.brake_gain
-            return np.clip(omega, -self.config.brake_torque, self.config.brake_torque, out=omega)
-        self._timed_out = False
-        return self._gate.tau
+    def _command_for_step(self) -> np.ndarray:
+        """Choose the torque for the step starting at step ``_k``: the last command, or the brake once it timed out."""
+        timeouts = self._timeout.timeouts
+        tau = self._timeout.torque(self._k, self._gate.tau, self._wheel_speeds)
+        if self._timeout.timeouts != timeouts:
+            self.get_logger().warning(
+                f"no torque command for {self.config.command_timeout:g} s: command dropped, braking",
+                throttle_duration_sec=5.0,
+            )
+        return tau
 
     def _catch_up(self) -> None:
         """Compute the physics steps due by now (wall and sim modes), counting late ones."""
-        cfg = self.config
-        now = time.monotonic()
-        due = int((now - self._wall0) * cfg.physics_rate) - self._k
-        if due <= 0:
-            return
-        cap = max(1, int(cfg.max_catchup * cfg.physics_rate))
-        if due > cap:
-            # Too far behind (overloaded machine, suspended process): give up real time for that much.
-            skipped = due - cap
-            self._wall0 += skipped * self._dt
-            self._slip_ns += round(skipped * self._dt * 1e9)
-            self._slips += 1
-            self._late += skipped
-            self._late_window += skipped
+        pacer = self._pacer
+        due, skipped = pacer.due(time.monotonic(), self._k)
+        if skipped:
             self.get_logger().warning(
                 f"simulation fell {skipped * self._dt:.3f} s behind real time: slipping", throttle_duration_sec=5.0
             )
-            due = cap
-        # A step computed at a tick may be up to one tick period after its due time by design;
-        # it is late if it comes more than one physics period after that.
-        allowed = self._tick_period + self._dt
         for _ in range(due):
             self._step(self._command_for_step())
-            lateness = time.monotonic() - (self._wall0 + self._k * self._dt)
-            if lateness > allowed:
-                self._late += 1
-                self._late_window += 1
-            if lateness > self._max_lateness:
-                self._max_lateness = lateness
+            pacer.record(time.monotonic(), self._k)
 
     # -- callbacks -----------------------------------------------------------------------------
 
     def _on_tick(self) -> None:
         self._catch_up()
-        now = time.monotonic() - self._wall0
+        tick_period = self._pacer.tick_period
+        now = time.monotonic() - self._pacer.wall0
         if self._pub_clock is not None and now >= self._next_clock:
-            self._next_clock = max(self._next_clock + 1.0 / self.config.clock_rate, now - self._tick_period)
+            self._next_clock = max(self._next_clock + 1.0 / self.config.clock_rate, now - tick_period)
             self._publish_clock()
         if now >= self._next_publish:
-            self._next_publish = max(self._next_publish + 1.0 / self.config.publish_rate, now - self._tick_period)
+            self._next_publish = max(self._next_publish + 1.0 / self.config.publish_rate, now - tick_period)
             self._publish_state(clock=False)
 
     def _on_command(self, msg: Float64MultiArray) -> None:
@@ -505,26 +439,27 @@ class SimulatorNode(Node):
                 throttle_duration_sec=1.0,
             )
         if self._lockstep:
-            tau = self._zero if why is not None else self._gate.tau
+            tau = self._zero if why is not None else self._gate.tau  # a rejected period runs with zero torque
             for _ in range(self.config.substeps):
                 self._step(tau)
             self._commands_since_start += 1
             self._publish_state()
             self._waiting_since = time.monotonic()
         elif why is None:
-            self._cmd_k = self._k
+            self._timeout.arrived(self._k)
 
     def _on_lockstep_timer(self) -> None:
-        if self._waiting_since is not None and time.monotonic() - self._last_publish_wall >= self.config.discovery_period:
+        idle = time.monotonic() - self._last_publish_wall  # [s]
+        if self._waiting_since is not None and idle >= self.config.discovery_period:
             self._publish_state()
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         if not self._lockstep:
             self._catch_up()
         np.copyto(self._x, self._x0)
-        self._odometry.reset(self._x0[0:3])
+        self._odometry.reset(self._state[0])
         self._applied = self._zero
-        self._cmd_k = None
+        self._timeout.forget()
         self._resets += 1
         self._publish_state()
         response.success = True
@@ -538,27 +473,6 @@ class SimulatorNode(Node):
 
     # -- publishing ----------------------------------------------------------------------------
 
-    @staticmethod
-    def _make_odom() -> Odometry:
-        msg = Odometry()
-        msg.header.frame_id = ODOM_FRAME
-        msg.child_frame_id = BASE_FRAME
-        return msg
-
-    @staticmethod
-    def _fill_odom(msg: Odometry, stamp_ns: int, x: float, y: float, yaw: float, vx: float, vy: float, w: float) -> None:
-        ns_to_stamp(stamp_ns, msg.header.stamp)
-        pose = msg.pose.pose
-        pose.position.x = x
-        pose.position.y = y
-        half = 0.5 * yaw
-        pose.orientation.z = math.sin(half)
-        pose.orientation.w = math.cos(half)
-        twist = msg.twist.twist
-        twist.linear.x = vx
-        twist.linear.y = vy
-        twist.angular.z = w
-
     def _publish_clock(self) -> None:
         ns_to_stamp(self._stamp_ns(), self._clock_msg.clock)
         self._pub_clock.publish(self._clock_msg)  # type: ignore[union-attr]
@@ -568,34 +482,22 @@ class SimulatorNode(Node):
         stamp = self._stamp_ns()
         if clock and self._pub_clock is not None:
             self._publish_clock()
-        x = self._x
-        n = self.n
-        phi = float(x[2])
+        pose, vel, alpha, wheels = self._state
+        phi = float(pose[2])
         cph = math.cos(phi)
         sph = math.sin(phi)
-        vx, vy, w = float(x[3]), float(x[4]), float(x[5])
+        vx, vy, w = float(vel[0]), float(vel[1]), float(vel[2])
         # joint states: rates from the model's kinematics at this state, eqs. (1)-(2)
-        alpha_dot, omega = self.model.caster_rates(x)
-        js = self._joint_msg
-        ns_to_stamp(stamp, js.header.stamp)
-        buf = self._buf
-        buf[:n] = wrap_angle(x[6 : 6 + n] - phi)
-        buf[n:] = x[6 + n :]
-        js.position = array.array("d", buf.tobytes())
-        buf[:n] = alpha_dot - w
-        buf[n:] = omega
-        js.velocity = array.array("d", buf.tobytes())
-        buf[:n] = 0.0
-        buf[n:] = self._applied
-        js.effort = array.array("d", buf.tobytes())
-        self._pub_joints.publish(js)
+        alpha_dot, omega = self.model.caster_rates(self._x)
+        ns_to_stamp(stamp, self._joint_msg.header.stamp)
+        _fill_joints(self._joint_msg, self._buf, (wrap_angle(alpha - phi), wheels), (alpha_dot - w, omega),
+                     self._applied)
+        self._pub_joints.publish(self._joint_msg)
         odo = self._odometry
-        self._fill_odom(self._wheel_odom_msg, stamp, float(odo.pose[0]), float(odo.pose[1]), float(odo.pose[2]),
-                        float(odo.velocity[0]), float(odo.velocity[1]), float(odo.velocity[2]))
+        _fill_odometry(self._wheel_odom_msg, stamp, odo.pose, odo.velocity)
         self._pub_wheel_odom.publish(self._wheel_odom_msg)
         # ground truth, twist in base_link (REP 105)
-        self._fill_odom(self._odom_msg, stamp, float(x[0]), float(x[1]), phi,
-                        cph * vx + sph * vy, -sph * vx + cph * vy, w)
+        _fill_odometry(self._odom_msg, stamp, (pose[0], pose[1], phi), (cph * vx + sph * vy, -sph * vx + cph * vy, w))
         self._pub_odom.publish(self._odom_msg)
         self._last_publish_wall = time.monotonic()
 
@@ -604,20 +506,21 @@ class SimulatorNode(Node):
     def statistics(self) -> dict[str, float | int | str]:
         """Counters and rates (what /diagnostics carries), for tests and tools."""
         g = self._gate
+        pacer = self._pacer
         return {
             "time_mode": self.config.time_mode,
             "sim_time_s": self.sim_time,
             "steps": self._k,
             "real_time_factor": self._rtf,
-            "late_steps": self._late,
-            "late_steps_window": self._late_window,
-            "max_lateness_ms": 1e3 * self._max_lateness,
-            "slips": self._slips,
+            "late_steps": pacer.late,
+            "late_steps_window": pacer.late_window,
+            "max_lateness_ms": 1e3 * pacer.max_lateness,
+            "slips": pacer.slips,
             "commands_accepted": g.accepted,
             "commands_rejected_length": g.rejected_length,
             "commands_rejected_nonfinite": g.rejected_nonfinite,
             "torque_values_clamped": g.clamped_values,
-            "command_timeouts": self._timeouts,
+            "command_timeouts": self._timeout.timeouts,
             "resets": self._resets,
         }
 
@@ -628,42 +531,30 @@ class SimulatorNode(Node):
         wall = now - self._window_wall
         if wall > 0.0:
             self._rtf = (self._k - self._window_k) * self._dt / wall
-        stats = self.statistics()
-        status = DiagnosticStatus()
-        status.name = f"{self.get_name()}: physics"
-        status.hardware_id = "asoc_ugv_sim"
-        late = self._late_window > 0 or (not self._lockstep and self._rtf < 0.95)
-        status.level = DiagnosticStatus.WARN if late else DiagnosticStatus.OK
-        if self._lockstep:
-            status.message = f"lockstep, {self._rtf:.2f} x real time"
-        else:
-            status.message = f"real-time factor {self._rtf:.2f}, {self._late_window} late steps"
-
-        status.values = [KeyValue(key=k, value=f"{v:.6g}" if isinstance(v, float) else str(v)) for k, v in stats.items()]
         msg = DiagnosticArray()
         ns_to_stamp(self._stamp_ns(), msg.header.stamp)
-        msg.status = [status]
+        msg.status = [_physics_status(f"{self.get_name()}: physics", self.statistics(), self._lockstep)]
         self._pub_diag.publish(msg)
         self._window_wall = now
         self._window_k = self._k
-        self._late_window = 0
-        self._max_lateness = 0.0
+        self._pacer.new_window()
 
     def _log_status(self) -> None:
         g = self._gate
         self.get_logger().info(
-            f"t_sim {self.sim_time:.2f} s, real-time factor {self._rtf:.2f}, late steps {self._late}, "
+            f"t_sim {self.sim_time:.2f} s, real-time factor {self._rtf:.2f}, late steps {self._pacer.late}, "
             f"commands {g.accepted} (rejected {g.rejected}, clamped values {g.clamped_values}), "
-            f"timeouts {self._timeouts}"
+            f"timeouts {self._timeout.timeouts}"
         )
 
 
 USAGE = f"""
 usage: simulator [--help] [--ros-args --params-file config/asoc_ugv.yaml -p name:=value ...]
 
-The ASOC vehicle simulator node: ground truth /odom, /wheel_odom, /joint_states,
-torques in on /wheel_torque_controller/commands, /simulator/reset, /diagnostics,
-/clock (sim, lockstep). See docs/ros_interface.md.
+The ASOC vehicle simulator node: ground truth {interface.ODOM_TOPIC}, {interface.WHEEL_ODOM_TOPIC}, \
+{interface.JOINT_STATES_TOPIC},
+torques in on {interface.COMMAND_TOPIC}, {interface.RESET_TOPIC}, {interface.DIAGNOSTICS_TOPIC},
+{interface.CLOCK_TOPIC} (sim, lockstep). See docs/ros_interface.md.
 
 parameters:
 {config_help(SimulatorConfig)}

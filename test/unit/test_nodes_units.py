@@ -1,5 +1,5 @@
-"""The nodes' pieces without processes: wheel odometry, conversions, parameter declaration, command
-checks, send_path's file reading and timing, and the two nodes composed in one executor.
+"""The nodes' pieces without processes: conversions, parameter declaration, send_path's file reading
+and timing, and the two nodes composed in one executor.
 
 rclpy is used in-process on a context of each test's own (never the default one).
 """
@@ -29,7 +29,7 @@ from std_msgs.msg import String
 
 from asoc_ugv_control.controller_node import ControllerConfig, ControllerNode
 from asoc_ugv_control.send_path import PathFileError, load_poses, main as send_path_main, timed_stamps
-from asoc_ugv_sim.model import AsocModel, wrap_angle
+from asoc_ugv_sim.interface import joint_names
 from asoc_ugv_sim.params import ParameterError, VehicleParams, load_params_section
 from asoc_ugv_sim.ros_params import (
     PathConversionError,
@@ -41,15 +41,9 @@ from asoc_ugv_sim.ros_params import (
     quaternion_to_yaw,
     yaw_to_quaternion,
 )
-from asoc_ugv_sim.simulator_node import CommandGate, SimulatorConfig, SimulatorNode, WheelOdometry, joint_names
+from asoc_ugv_sim.simulator_node import SimulatorConfig, SimulatorNode
 
 TABLE2 = VehicleParams.table2()
-# n != 4, unequal mounting radii, L_S / (2 L_O) != 1 (Table II has exactly 1: MODEL_NOTES note 7)
-THREE = VehicleParams(
-    chassis_mass=5.0, chassis_inertia=0.3, caster_mass=2.0, caster_inertia=0.05, caster_com_offset=0.03,
-    wheel_split=0.2, caster_offset=0.13, wheel_radius=0.06, wheel_inertia=0.001, gear_ratio=2.0,
-    caster_mount_radius=(0.4, 0.3, 0.5), caster_mount_angle=(0.1, 2.2, 4.0),
-)
 
 
 @pytest.fixture
@@ -64,62 +58,6 @@ def vehicle_overrides(extra: dict[str, Any] | None = None) -> list[Parameter]:
     vehicle = load_params_section(CONFIG)["vehicle"]
     out = [Parameter(f"vehicle.{k}", value=v) for k, v in vehicle.items()]
     return out + [Parameter(k, value=v) for k, v in (extra or {}).items()]
-
-
-# -- wheel odometry ------------------------------------------------------------------------------
-
-
-@pytest.mark.parametrize("params", [TABLE2, THREE], ids=["table2", "three_casters"])
-def test_wheel_jacobian_is_the_models_kinematics(params: VehicleParams) -> None:
-    # omega = A G Xdot (eq. (5)); in the body frame the map depends on the swivel angles only.
-    # The model computes the wheel speeds its own way (kernels); on random states both must agree.
-    model = AsocModel(params)
-    odo = WheelOdometry(params)
-    rng = np.random.default_rng(7)
-    for _ in range(20):
-        phi = rng.uniform(-math.pi, math.pi)
-        x = model.initial_state(pose=(rng.normal(), rng.normal(), phi), velocity=rng.normal(size=3),
-                                caster_headings=rng.uniform(-math.pi, math.pi, params.n_casters))
-        _, omega = model.caster_rates(x)
-        c, s = math.cos(phi), math.sin(phi)
-        v_body = np.array((c * x[3] + s * x[4], -s * x[3] + c * x[4], x[5]))
-        swivel = x[6 : 6 + params.n_casters] - phi
-        np.testing.assert_allclose(odo.jacobian(swivel) @ v_body, omega, rtol=0, atol=1e-12)
-        # and least squares gives the body velocity back exactly (A G has full column rank)
-        np.testing.assert_allclose(odo.body_velocity(omega, swivel), v_body, rtol=0, atol=1e-12)
-
-
-@pytest.mark.parametrize("params", [TABLE2, THREE], ids=["table2", "three_casters"])
-def test_dead_reckoning_follows_ground_truth(params: VehicleParams) -> None:
-    # Drive the plant with changing torques for 3 s at 1 kHz, feeding the odometry what the
-    # simulator feeds it (wheel angle increments, swivel angles before and after each step).
-    # The velocity estimate is exact (no slip); the pose error is the midpoint rule's, O(dt^2)
-    # per step with speeds ~1 m/s and swivel rates of several rad/s: well below 0.1 mm in 3 s.
-    model = AsocModel(params)
-    n = params.n_casters
-    odo = WheelOdometry(params)
-    x = model.initial_state(pose=(0.5, -0.2, 0.3), caster_headings=0.3 + 0.4)
-    odo.reset(x[0:3])
-    rng = np.random.default_rng(3)
-    dt = 1e-3
-    for k in range(3000):
-        if k % 250 == 0:
-            tau = rng.normal(scale=0.8, size=2 * n)
-        prev = x.copy()
-        model.step(x, tau, dt)
-        odo.update(x[6 + n :] - prev[6 + n :], prev[6 : 6 + n] - prev[2], x[6 : 6 + n] - x[2], dt)
-    speed = math.hypot(x[3], x[4])
-    assert speed > 0.2  # it did move
-    assert math.hypot(odo.pose[0] - x[0], odo.pose[1] - x[1]) < 1e-4
-    assert abs(float(wrap_angle(odo.pose[2] - x[2]))) < 1e-4
-    # The velocity estimate is the mean over the last step (from the wheel increments): it lies
-    # between the body velocities at the step's two ends, here to within 1e-4 of their mean.
-
-    def body(state: np.ndarray) -> np.ndarray:
-        c, s = math.cos(state[2]), math.sin(state[2])
-        return np.array((c * state[3] + s * state[4], -s * state[3] + c * state[4], state[5]))
-
-    np.testing.assert_allclose(odo.velocity, 0.5 * (body(prev) + body(x)), atol=1e-4)
 
 
 # -- conversions ---------------------------------------------------------------------------------
@@ -165,18 +103,6 @@ def test_path_round_trip_unwraps_and_names_bad_poses() -> None:
         path_to_poses(bad)
     empty = PathMsg()
     assert path_to_poses(empty)[0].shape == (0, 3)
-
-
-def test_command_gate() -> None:
-    gate = CommandGate(4, limit=2.0)
-    assert gate.check([1.0, -1.0, 0.5, 0.0]) is None
-    np.testing.assert_array_equal(gate.tau, [1.0, -1.0, 0.5, 0.0])
-    assert gate.check([1.0, 2.0, 3.0]) == "expected 4 torques, got 3"
-    assert gate.check([1.0, float("nan"), 0.0, 0.0]) == "torque 1 is nan"
-    np.testing.assert_array_equal(gate.tau, [1.0, -1.0, 0.5, 0.0])  # rejected: the last good one stays
-    assert gate.check([5.0, -1e300, 2.0, -2.0]) is None  # +-2 exactly is not clamped
-    np.testing.assert_array_equal(gate.tau, [2.0, -2.0, 2.0, -2.0])
-    assert (gate.accepted, gate.rejected_length, gate.rejected_nonfinite, gate.clamped_values) == (2, 1, 1, 2)
 
 
 # -- parameters ----------------------------------------------------------------------------------
