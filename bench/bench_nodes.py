@@ -364,7 +364,7 @@ def run_probe(args: argparse.Namespace) -> int:
 
     from asoc_ugv_sim import AsocModel, VehicleParams, wrap_angle
     from asoc_ugv_sim.ros_params import ns_to_stamp, poses_to_path
-    from asoc_ugv_sim.simulator_node import joint_names
+    from asoc_ugv_sim.interface import joint_names
 
     model = AsocModel(VehicleParams.table2(), "exact")
     n = model.n

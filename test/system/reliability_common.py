@@ -29,6 +29,8 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
+from asoc_ugv_sim import interface
+
 __all__ = [
     "LATCHED",
     "RELIABLE",
@@ -222,11 +224,8 @@ def yaw_of(q: Any) -> float:
 
 
 def joint_names(n: int = 4) -> list[str]:
-    """The simulator's joint order (docs/DESIGN.md): swivels, then right/left wheel of each caster."""
-    names = [f"caster{i}_swivel_joint" for i in range(n)]
-    for i in range(n):
-        names += [f"caster{i}_right_wheel_joint", f"caster{i}_left_wheel_joint"]
-    return names
+    """The simulator's joint order (:func:`asoc_ugv_sim.interface.joint_names`), 4 casters by default."""
+    return interface.joint_names(n)
 
 
 class FakeVehicle:

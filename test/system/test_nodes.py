@@ -53,7 +53,7 @@ from asoc_ugv_control.trajectory import Trajectory
 from asoc_ugv_sim.model import AsocModel, wrap_angle
 from asoc_ugv_sim.params import load_vehicle_params
 from asoc_ugv_sim.ros_params import path_to_poses, poses_to_path, quaternion_to_yaw, yaw_to_quaternion
-from asoc_ugv_sim.simulator_node import joint_names
+from asoc_ugv_sim.interface import joint_names
 
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 DEEP = QoSProfile(depth=20000, reliability=ReliabilityPolicy.RELIABLE)  # holds a whole lock-step run
