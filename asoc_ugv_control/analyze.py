@@ -35,7 +35,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import re
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -43,11 +42,9 @@ from typing import Any
 
 import numpy as np
 
-from asoc_ugv_sim.bag import (
-    BagEmptyError,
-    BagError,
-    BagReader,
-    BagTopicError,
+from asoc_ugv_sim import interface
+from asoc_ugv_sim.bag import BagEmptyError, BagError, BagReader, BagTopicError
+from asoc_ugv_sim.bag.views import (
     read_float64_arrays,
     read_joint_states,
     read_odometry,
@@ -70,15 +67,13 @@ __all__ = [
     "write_plots",
 ]
 
-ODOM = "/odom"
-REFERENCE = "/controller/reference"
-TRACKING_ERROR = "/controller/tracking_error"
-JOINT_STATES = "/joint_states"
-TORQUES = "/wheel_torque_controller/commands"
-STATUS = "/controller/status"
-NEEDED_TOPICS = (ODOM, REFERENCE)
-OPTIONAL_TOPICS = (TRACKING_ERROR, JOINT_STATES, TORQUES, STATUS)
-_SWIVEL = re.compile(r"^caster(\d+)_swivel_joint$")
+NEEDED_TOPICS = (interface.ODOM_TOPIC, interface.REFERENCE_TOPIC)
+OPTIONAL_TOPICS = (
+    interface.TRACKING_ERROR_TOPIC,
+    interface.JOINT_STATES_TOPIC,
+    interface.COMMAND_TOPIC,
+    interface.STATUS_TOPIC,
+)
 _NS = 1e-9
 
 
@@ -139,13 +134,13 @@ def _tracking_window(
 ) -> tuple[float, float]:
     """Window [stamp s] of the tracking run: status tracking..complete, clipped to the reference."""
     lo, hi = float(ref_stamp_s[0]), float(ref_stamp_s[-1])
-    if STATUS not in reader.topics or reader.topics[STATUS].message_count == 0:
+    if interface.STATUS_TOPIC not in reader.topics or reader.topics[interface.STATUS_TOPIC].message_count == 0:
         notes.append("no /controller/status: window = span of the reference")
         return lo, hi
     # Send times, not receive times: a latched status published before the recorder joined
     # is received (logged) late but keeps its send time.
-    _, texts = read_strings(reader, STATUS)
-    _, sent_ns = read_times(reader, STATUS)
+    _, texts = read_strings(reader, interface.STATUS_TOPIC)
+    _, sent_ns = read_times(reader, interface.STATUS_TOPIC)
     log_s = (sent_ns - base_log_ns) * _NS
 
     def to_stamp(t_log: float) -> float:
@@ -164,7 +159,150 @@ def _tracking_window(
     return lo, hi
 
 
-def analyze_bag(  # noqa: PLR0915
+def _absent_topics(reader: BagReader, path: Path) -> list[str]:
+    """Topics of the analysis that are not in the bag or have no messages.
+
+    Raises
+    ------
+    BagEmptyError
+        The bag holds no messages.
+    BagTopicError
+        A needed topic is absent (the message lists the bag's topics).
+    """
+    if reader.message_count == 0:
+        msg = f"{path}: the bag holds no messages"
+        raise BagEmptyError(msg)
+    absent = [
+        t for t in (*NEEDED_TOPICS, *OPTIONAL_TOPICS) if reader.topics.get(t) is None or reader.topics[t].message_count == 0
+    ]
+    missing = [t for t in NEEDED_TOPICS if t in absent]
+    if missing:
+        have = ", ".join(f"{n} ({i.message_count})" for n, i in reader.topics.items()) or "no topics"
+        msg = f"{path}: needed topic(s) missing or without messages: {', '.join(missing)} (the bag has: {have})"
+        raise BagTopicError(msg)
+    return absent
+
+
+def _caster_headings(
+    reader: BagReader,
+    t: np.ndarray,
+    *,
+    odom_stamp_s: np.ndarray,
+    odom_phi: np.ndarray,
+    base_stamp_ns: int,
+    notes: list[str],
+) -> np.ndarray | None:
+    """Absolute caster headings alpha_i = swivel_i + phi [rad] (T, n) at the stamps ``t`` [s], or None.
+
+    The swivel angles come from the joint states (matched by name), the heading phi from
+    the odometry interpolated to their stamps; the sum is unwrapped before interpolation.
+    """
+    js = read_joint_states(reader, interface.JOINT_STATES_TOPIC)
+    index = {name: j for j, name in enumerate(js.names)}
+    cols = [index[name] for name in interface.swivel_joint_names(len(js.names)) if name in index]
+    if not cols:
+        notes.append(f"{interface.JOINT_STATES_TOPIC} has no caster*_swivel_joint")
+        return None
+    j_idx = _strictly_increasing(js.stamp_ns)
+    js_t = (js.stamp_ns[j_idx] - base_stamp_ns) * _NS
+    phi_js = np.interp(js_t, odom_stamp_s, odom_phi)
+    abs_heading = js.position[np.ix_(j_idx, cols)] + phi_js[:, None]  # alpha_i = swivel_i + phi
+    ok = np.all(np.isfinite(abs_heading), axis=1)
+    if np.count_nonzero(ok) < 2:  # noqa: PLR2004 (interpolation needs two samples)
+        return None
+    unwrapped = np.unwrap(abs_heading[ok], axis=0)
+    return np.column_stack([np.interp(t, js_t[ok], unwrapped[:, k]) for k in range(len(cols))])
+
+
+def _tracking_metrics(
+    path: Path,
+    t: np.ndarray,
+    pose: np.ndarray,
+    pose_d: np.ndarray,
+    velocity: np.ndarray,
+    *,
+    velocity_d: np.ndarray,
+    desired_speed: float,
+    alpha: np.ndarray | None,
+) -> tuple[dict[str, float], tuple[float, float] | None]:
+    """Tracking metrics, with each caster's swing time, and the cruise interval [stamp s] (None if none).
+
+    Raises
+    ------
+    AnalysisError
+        The metrics cannot be computed (:class:`MetricsError`).
+    """
+    # Cruise: from the first to the last time the reference is at (99 % of) its peak speed,
+    # which leaves out a start and a stop ramp of the trajectory's time scaling.
+    speed_d = np.hypot(velocity_d[:, 0], velocity_d[:, 1])
+    at_peak = np.flatnonzero(speed_d >= 0.99 * float(np.max(speed_d))) if np.max(speed_d) > 0 else np.zeros(0, int)
+    cruise = (float(t[at_peak[0]]), float(t[at_peak[-1]])) if at_peak.size >= 2 else None  # noqa: PLR2004
+    try:
+        common = {"velocity_d": velocity_d, "speed_window": cruise}
+        m = tracking_metrics(t, pose, pose_d, velocity, desired_speed=desired_speed, alpha=alpha, **common)
+        if alpha is not None:
+            swings = [
+                tracking_metrics(t, pose, pose_d, velocity, alpha=alpha, caster_index=k, **common)[
+                    "caster_quarter_turn_time_s"
+                ]
+                for k in range(alpha.shape[1])
+            ]
+            for k, s in enumerate(swings):
+                m[f"caster{k}_swing_time_s"] = s
+            finite = [s for s in swings if math.isfinite(s)]
+            m["max_caster_swing_time_s"] = max(finite) if finite else math.nan
+    except MetricsError as exc:
+        msg = f"{path}: {exc}"
+        raise AnalysisError(msg) from exc
+    return m, cruise
+
+
+def _torque_metrics(
+    reader: BagReader,
+    m: dict[str, float],
+    series: dict[str, np.ndarray],
+    notes: list[str],
+    *,
+    log_window: tuple[float, float],
+    base_log_ns: int,
+    odom_log_s: np.ndarray,
+    odom_stamp_s: np.ndarray,
+    lo: float,
+    torque_limit: float | None,
+) -> None:
+    """Add the torque peaks, saturation count and control rate of the window [receive s] to ``m``.
+
+    The torques and their times (mapped to stamp time from the window start) go into ``series``.
+    """
+    log_lo, log_hi = log_window
+    tau_log_ns, tau = read_float64_arrays(reader, interface.COMMAND_TOPIC)
+    tau_t = (tau_log_ns - base_log_ns) * _NS
+    w = (tau_t >= log_lo) & (tau_t <= log_hi)
+    tau_w = tau[w]
+    if not tau_w.size:
+        return
+    mag = np.abs(tau_w)
+    m["max_abs_torque_nm"] = float(np.max(mag))
+    for k in range(tau_w.shape[1]):
+        m[f"wheel{k}_max_abs_torque_nm"] = float(np.max(mag[:, k]))
+    m["rms_torque_nm"] = float(np.sqrt(np.mean(tau_w**2)))
+    if torque_limit is not None:
+        # Saturated commands sit at the limit (clipped); allow rounding of the stored double.
+        m["torque_limit_nm"] = float(torque_limit)
+        m["saturation_count"] = float(np.count_nonzero(mag >= torque_limit * (1.0 - 1e-9)))
+    else:
+        notes.append("no torque limit (metadata torque_limit or --torque-limit): saturation not counted")
+    for key, value in period_stats(tau_t[w]).items():
+        m[f"control_{key}"] = value
+    # Send (publish) times: the controller's own timing, without the recorder's.
+    _, tau_sent_ns = read_times(reader, interface.COMMAND_TOPIC)
+    m["control_send_jitter_ms"] = period_stats((tau_sent_ns[w] - base_log_ns) * _NS)["jitter_ms"]
+    # Receive times of the window, mapped back to stamp time for the plots.
+    series["tau_t"] = np.interp(tau_t[w], odom_log_s, odom_stamp_s) - lo
+    series["tau"] = tau_w
+
+
+def analyze_bag(
     path: Path,
     label: str | None = None,
     *,
@@ -173,37 +311,34 @@ def analyze_bag(  # noqa: PLR0915
 ) -> BagAnalysis:
     """Metrics of one bag (see the module docstring).
 
-    Args:
-        path: Bag directory or .mcap file.
-        label: Name in the table (default: the bag's ``label`` metadata or its directory name).
-        desired_speed: Nominal path speed [m/s] (default: metadata ``desired_speed``, else the
-            reference's peak speed).
-        torque_limit: Torque limit [N m] for the saturation count (default: metadata
-            ``torque_limit``; without one the count is not computed).
+    Parameters
+    ----------
+    path
+        Bag directory or .mcap file.
+    label
+        Name in the table (default: the bag's ``label`` metadata or its directory name).
+    desired_speed
+        Nominal path speed [m/s] (default: metadata ``desired_speed``, else the reference's
+        peak speed).
+    torque_limit
+        Torque limit [N m] for the saturation count (default: metadata ``torque_limit``;
+        without one the count is not computed).
 
-    Raises:
-        BagError: Missing, empty, truncated or non-MCAP bag, or a needed topic is missing
-            (:class:`BagTopicError`, naming it), or no overlap of odometry and reference.
+    Raises
+    ------
+    BagError
+        Missing, empty, truncated or non-MCAP bag, or a needed topic is missing
+        (:class:`BagTopicError`, naming it), or no overlap of odometry and reference.
     """
     notes: list[str] = []
     with BagReader(path) as reader:
-        if reader.message_count == 0:
-            msg = f"{path}: the bag holds no messages"
-            raise BagEmptyError(msg)
-        absent = [t for t in (*NEEDED_TOPICS, *OPTIONAL_TOPICS) if reader.topics.get(t) is None or reader.topics[t].message_count == 0]
-        missing = [t for t in NEEDED_TOPICS if t in absent]
-        if missing:
-            msg = (
-                f"{path}: needed topic(s) missing or without messages: {', '.join(missing)} "
-                f"(the bag has: {', '.join(f'{n} ({i.message_count})' for n, i in reader.topics.items()) or 'no topics'})"
-            )
-            raise BagTopicError(msg)
+        absent = _absent_topics(reader, path)
         notes += [f"{t} not in the bag" for t in absent]
         custom = reader.custom_data
         label = label or custom.get("label") or custom.get("controller") or Path(path).name
 
-        odom = read_odometry(reader, ODOM)
-        ref = read_odometry(reader, REFERENCE)
+        odom = read_odometry(reader, interface.ODOM_TOPIC)
+        ref = read_odometry(reader, interface.REFERENCE_TOPIC)
         o_idx = _strictly_increasing(odom.stamp_ns)
         r_idx = _strictly_increasing(ref.stamp_ns)
         # Times [s] relative to the first odometry message, from integer ns: float seconds
@@ -213,7 +348,8 @@ def analyze_bag(  # noqa: PLR0915
         o_log = (odom.log_time_ns[o_idx] - base_log) * _NS
         r_stamp = (ref.stamp_ns[r_idx] - base_stamp) * _NS
         if r_stamp.size < 2 or o_stamp.size < 2:  # noqa: PLR2004
-            msg = f"{path}: fewer than 2 distinct stamps on {ODOM if o_stamp.size < 2 else REFERENCE}"  # noqa: PLR2004
+            which = interface.ODOM_TOPIC if o_stamp.size < 2 else interface.REFERENCE_TOPIC  # noqa: PLR2004
+            msg = f"{path}: fewer than 2 distinct stamps on {which}"
             raise AnalysisError(msg)
         lo, hi = _tracking_window(reader, o_log, o_stamp, r_stamp, base_log, notes)
         in_win = (o_stamp >= lo) & (o_stamp <= hi)
@@ -241,50 +377,23 @@ def analyze_bag(  # noqa: PLR0915
 
         alpha = None
         series: dict[str, np.ndarray] = {}
-        if JOINT_STATES not in absent:
-            js = read_joint_states(reader, JOINT_STATES)
-            swivels = sorted((int(m.group(1)), j) for j, nm in enumerate(js.names) if (m := _SWIVEL.match(nm)))
-            if swivels:
-                j_idx = _strictly_increasing(js.stamp_ns)
-                js_t = (js.stamp_ns[j_idx] - base_stamp) * _NS
-                phi_js = np.interp(js_t, o_stamp, odom.pose[o_idx, 2])
-                cols = [j for _, j in swivels]
-                abs_heading = js.position[np.ix_(j_idx, cols)] + phi_js[:, None]  # alpha_i = swivel_i + phi
-                ok = np.all(np.isfinite(abs_heading), axis=1)
-                if np.count_nonzero(ok) >= 2:  # noqa: PLR2004
-                    unwrapped = np.unwrap(abs_heading[ok], axis=0)
-                    alpha = np.column_stack([np.interp(t, js_t[ok], unwrapped[:, k]) for k in range(len(cols))])
-                    series["alpha"] = alpha
-            else:
-                notes.append(f"{JOINT_STATES} has no caster*_swivel_joint")
-
-        # Cruise: from the first to the last time the reference is at (99 % of) its peak speed,
-        # which leaves out a start and a stop ramp of the trajectory's time scaling.
-        speed_d = np.hypot(velocity_d[:, 0], velocity_d[:, 1])
-        at_peak = np.flatnonzero(speed_d >= 0.99 * float(np.max(speed_d))) if np.max(speed_d) > 0 else np.zeros(0, int)
-        cruise = (float(t[at_peak[0]]), float(t[at_peak[-1]])) if at_peak.size >= 2 else None  # noqa: PLR2004
-        try:
-            common = {"velocity_d": velocity_d, "speed_window": cruise}
-            m = tracking_metrics(t, pose, pose_d, velocity, desired_speed=desired_speed, alpha=alpha, **common)
+        if interface.JOINT_STATES_TOPIC not in absent:
+            alpha = _caster_headings(
+                reader, t, odom_stamp_s=o_stamp, odom_phi=odom.pose[o_idx, 2], base_stamp_ns=base_stamp, notes=notes
+            )
             if alpha is not None:
-                swings = [
-                    tracking_metrics(t, pose, pose_d, velocity, alpha=alpha, caster_index=k, **common)["caster_quarter_turn_time_s"]
-                    for k in range(alpha.shape[1])
-                ]
-                for k, s in enumerate(swings):
-                    m[f"caster{k}_swing_time_s"] = s
-                finite = [s for s in swings if math.isfinite(s)]
-                m["max_caster_swing_time_s"] = max(finite) if finite else math.nan
-        except MetricsError as exc:
-            msg = f"{path}: {exc}"
-            raise AnalysisError(msg) from exc
+                series["alpha"] = alpha
+
+        m, cruise = _tracking_metrics(
+            path, t, pose, pose_d, velocity, velocity_d=velocity_d, desired_speed=desired_speed, alpha=alpha
+        )
         m["desired_speed_mps"] = float(desired_speed)
         if cruise is not None:
             m["cruise_start_s"], m["cruise_end_s"] = cruise[0] - lo, cruise[1] - lo
 
         # The controller's own error topic, as a cross-check of the recomputed error.
-        if TRACKING_ERROR not in absent:
-            te = read_vector3_stamped(reader, TRACKING_ERROR)
+        if interface.TRACKING_ERROR_TOPIC not in absent:
+            te = read_vector3_stamped(reader, interface.TRACKING_ERROR_TOPIC)
             te_t = (te.stamp_ns - base_stamp) * _NS
             w = (te_t >= lo) & (te_t <= hi)
             if np.any(w):
@@ -292,32 +401,19 @@ def analyze_bag(  # noqa: PLR0915
                 m["controller_rms_heading_error_rad"] = float(np.sqrt(np.mean(wrap(te.vector[w, 2]) ** 2)))
 
         # Torques and the control rate, on the window mapped to receive time.
-        log_lo, log_hi = float(np.interp(lo, o_stamp, o_log)), float(np.interp(hi, o_stamp, o_log))
-        if TORQUES not in absent:
-            tau_log_ns, tau = read_float64_arrays(reader, TORQUES)
-            tau_t = (tau_log_ns - base_log) * _NS
-            w = (tau_t >= log_lo) & (tau_t <= log_hi)
-            tau_w = tau[w]
-            if tau_w.size:
-                mag = np.abs(tau_w)
-                m["max_abs_torque_nm"] = float(np.max(mag))
-                for k in range(tau_w.shape[1]):
-                    m[f"wheel{k}_max_abs_torque_nm"] = float(np.max(mag[:, k]))
-                m["rms_torque_nm"] = float(np.sqrt(np.mean(tau_w**2)))
-                if torque_limit is not None:
-                    # Saturated commands sit at the limit (clipped); allow rounding of the stored double.
-                    m["torque_limit_nm"] = float(torque_limit)
-                    m["saturation_count"] = float(np.count_nonzero(mag >= torque_limit * (1.0 - 1e-9)))
-                else:
-                    notes.append("no torque limit (metadata torque_limit or --torque-limit): saturation not counted")
-                for key, value in period_stats(tau_t[w]).items():
-                    m[f"control_{key}"] = value
-                # Send (publish) times: the controller's own timing, without the recorder's.
-                _, tau_sent_ns = read_times(reader, TORQUES)
-                m["control_send_jitter_ms"] = period_stats((tau_sent_ns[w] - base_log) * _NS)["jitter_ms"]
-                # Receive times of the window, mapped back to stamp time for the plots.
-                series["tau_t"] = np.interp(tau_t[w], o_log, o_stamp) - lo
-                series["tau"] = tau_w
+        if interface.COMMAND_TOPIC not in absent:
+            _torque_metrics(
+                reader,
+                m,
+                series,
+                notes,
+                log_window=(float(np.interp(lo, o_stamp, o_log)), float(np.interp(hi, o_stamp, o_log))),
+                base_log_ns=base_log,
+                odom_log_s=o_log,
+                odom_stamp_s=o_stamp,
+                lo=lo,
+                torque_limit=torque_limit,
+            )
         for key, value in period_stats(o_stamp[in_win]).items():
             m[f"odom_{key}"] = value
         m["odom_receive_jitter_ms"] = period_stats(o_log[in_win])["jitter_ms"]

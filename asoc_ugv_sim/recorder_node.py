@@ -43,7 +43,8 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
-from .bag import BagError, BagWriteError, BagWriter, UnknownMessageTypeError, message_definition, recover_bag
+from .bag import BagError, BagWriteError, BagWriter, UnknownMessageTypeError, recover_bag
+from .bag.metadata import message_definition
 from .ros_params import float_range, freeze_startup_objects, int_range, read_only_descriptor
 
 __all__ = ["RecorderConfig", "RecorderNode", "main", "to_bag_qos"]

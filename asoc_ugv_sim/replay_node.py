@@ -41,7 +41,8 @@ from rosbags.interfaces import Qos, QosDurability, QosHistory, QosReliability
 from rosgraph_msgs.msg import Clock
 
 from .ros_params import float_range, read_only_descriptor
-from .bag import BagEmptyError, BagError, BagMessage, BagReader
+from .bag import BagEmptyError, BagError, BagReader
+from .bag.reader import BagMessage
 
 __all__ = ["ReplayConfig", "ReplayNode", "main", "replay_qos"]
 

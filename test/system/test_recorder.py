@@ -30,7 +30,9 @@ from mcap_ros2.decoder import DecoderFactory
 from rosbags.interfaces import QosDurability
 from rosbags.rosbag2 import Reader as RosbagsReader
 
-from asoc_ugv_sim.bag import BagReader, BagTruncatedError, read_odometry, typestore
+from asoc_ugv_sim.bag import BagReader, BagTruncatedError
+from asoc_ugv_sim.bag.metadata import typestore
+from asoc_ugv_sim.bag.views import read_odometry
 
 PUBLISHER = r'''
 """Test publisher: the system's message types at realistic rates, with known content."""

@@ -43,7 +43,8 @@ from conftest import Processes, executable
 from std_msgs.msg import Float64MultiArray
 from reliability_common import Probe, wait
 
-from asoc_ugv_sim.bag import BagReader, BagWriter, read_float64_arrays
+from asoc_ugv_sim.bag import BagReader, BagWriter
+from asoc_ugv_sim.bag.views import read_float64_arrays
 
 FLUSH_PERIOD = 0.2  # [s] recorder --flush-period in these tests
 PAYLOAD = 1024  # doubles per message: 8 KiB

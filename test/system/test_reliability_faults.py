@@ -38,7 +38,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from reliability_common import LATCHED, Probe, diagnostic_values, make_path, wait
 
-from asoc_ugv_sim.bag import BagReader, BagTruncatedError, read_odometry
+from asoc_ugv_sim.bag import BagReader, BagTruncatedError
+from asoc_ugv_sim.bag.views import read_odometry
 
 COMMAND_TIMEOUT = 0.25  # [s] simulator default
 ODOM_TIMEOUT = 0.25  # [s] controller default

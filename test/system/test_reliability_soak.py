@@ -40,7 +40,8 @@ from std_msgs.msg import String
 from reliability_common import LATCHED, Probe, diagnostic_values, wait
 
 from asoc_ugv_control.shapes import make_path as shape_path
-from asoc_ugv_sim.bag import BagReader, read_odometry
+from asoc_ugv_sim.bag import BagReader
+from asoc_ugv_sim.bag.views import read_odometry
 
 SOAK_MINUTES = float(os.environ.get("ASOC_UGV_SOAK_MINUTES", "2"))  # simulated minutes
 PERIOD_NS = 5_000_000  # lock-step period [ns]

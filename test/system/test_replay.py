@@ -23,9 +23,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from bag_messages import odometry_cdr, string_cdr
 from conftest import Processes, executable
 
-from asoc_ugv_sim.bag import BagWriter, make_qos, odometry_cdr, string_cdr
+from asoc_ugv_sim.bag import BagWriter, make_qos
 
 T0_NS = 1_750_000_000_000_000_000
 SPACING_NS = 20_000_000  # recorded /odom spacing [ns]

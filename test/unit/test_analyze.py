@@ -37,17 +37,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from bag_messages import float64_array_cdr, joint_state_cdr, odometry_cdr, string_cdr, vector3_stamped_cdr
 
 from asoc_ugv_control.analyze import analyze_bag, main
-from asoc_ugv_sim.bag import (
-    BagWriter,
-    float64_array_cdr,
-    joint_state_cdr,
-    make_qos,
-    odometry_cdr,
-    string_cdr,
-    vector3_stamped_cdr,
-)
+from asoc_ugv_sim.bag import BagWriter, make_qos
 
 T_C = 2.0  # corner time [s]
 DT = 0.01  # odometry period [s]

@@ -19,14 +19,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from bag_messages import float64_array_cdr, joint_state_cdr, odometry_cdr, string_cdr
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.interfaces import QosDurability, QosReliability
 from rosbags.rosbag2 import Reader as RosbagsReader
 
 from asoc_ugv_sim.bag import (
-    COMPRESSIONS,
-    METADATA_NAME,
     BagEmptyError,
     BagError,
     BagExistsError,
@@ -37,18 +36,12 @@ from asoc_ugv_sim.bag import (
     BagWriter,
     NotAnMcapError,
     UnknownMessageTypeError,
-    float64_array_cdr,
-    joint_state_cdr,
     make_qos,
-    odometry_cdr,
-    read_float64_arrays,
-    read_joint_states,
-    read_odometry,
-    read_strings,
     recover_bag,
-    string_cdr,
-    typestore,
 )
+from asoc_ugv_sim.bag.metadata import METADATA_NAME, typestore
+from asoc_ugv_sim.bag.storage_mcap import COMPRESSIONS
+from asoc_ugv_sim.bag.views import read_float64_arrays, read_joint_states, read_odometry, read_strings
 
 T0_NS = 1_700_000_000_000_000_000  # first receive time [ns]
 N_ODOM = 250  # 2.5 s at 100 Hz
@@ -248,7 +241,9 @@ def test_reader_errors_are_named(tmp_path: Path) -> None:
 
 _CRASH = """
 import os, signal, sys
-from asoc_ugv_sim.bag import BagWriter, odometry_cdr
+sys.path.insert(0, sys.argv[3])  # test/, for the serializers
+from asoc_ugv_sim.bag import BagWriter
+from bag_messages import odometry_cdr
 w = BagWriter(sys.argv[1], compression=sys.argv[2])
 w.open()
 w.add_topic("/odom", "nav_msgs/msg/Odometry")
@@ -265,7 +260,8 @@ os.kill(os.getpid(), signal.SIGKILL)
 @pytest.mark.parametrize("compression", COMPRESSIONS)
 def test_killed_writer_loses_only_what_was_not_flushed(tmp_path: Path, compression: str) -> None:
     path = tmp_path / "crash"
-    proc = subprocess.run([sys.executable, "-c", _CRASH, str(path), compression], check=False, timeout=60)  # noqa: S603
+    test_dir = str(Path(__file__).resolve().parents[1])
+    proc = subprocess.run([sys.executable, "-c", _CRASH, str(path), compression, test_dir], check=False, timeout=60)  # noqa: S603
     assert proc.returncode == -signal.SIGKILL
     # The directory is a bag whose metadata says it was still recording; readers refuse it
     # with an error that says how to fix it.
