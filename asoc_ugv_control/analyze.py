@@ -117,7 +117,7 @@ def _float(custom: dict[str, str], *keys: str) -> float | None:
 
 
 def _strictly_increasing(t: np.ndarray) -> np.ndarray:
-    """Indices of samples whose time is later than every earlier one (drops repeats)."""
+    """Return the indices of samples whose time is later than every earlier one (drops repeats)."""
     keep = np.ones(t.size, bool)
     if t.size:
         keep[1:] = t[1:] > np.maximum.accumulate(t)[:-1]
@@ -130,6 +130,7 @@ def _tracking_window(
     odom_stamp_s: np.ndarray,
     ref_stamp_s: np.ndarray,
     base_log_ns: int,
+    *,
     notes: list[str],
 ) -> tuple[float, float]:
     """Window [stamp s] of the tracking run: status tracking..complete, clipped to the reference."""
@@ -173,7 +174,9 @@ def _absent_topics(reader: BagReader, path: Path) -> list[str]:
         msg = f"{path}: the bag holds no messages"
         raise BagEmptyError(msg)
     absent = [
-        t for t in (*NEEDED_TOPICS, *OPTIONAL_TOPICS) if reader.topics.get(t) is None or reader.topics[t].message_count == 0
+        t
+        for t in (*NEEDED_TOPICS, *OPTIONAL_TOPICS)
+        if reader.topics.get(t) is None or reader.topics[t].message_count == 0
     ]
     missing = [t for t in NEEDED_TOPICS if t in absent]
     if missing:
@@ -212,6 +215,28 @@ def _caster_headings(
         return None
     unwrapped = np.unwrap(abs_heading[ok], axis=0)
     return np.column_stack([np.interp(t, js_t[ok], unwrapped[:, k]) for k in range(len(cols))])
+
+
+def _desired_speed(custom: dict[str, str], r_vel: np.ndarray, notes: list[str]) -> float:
+    """Nominal path speed [m/s]: the metadata's, else the peak speed of the reference velocity ``r_vel``."""
+    speed = _float(custom, "desired_speed", "asoc_ugv.desired_speed")
+    if speed is None:
+        speed = float(np.max(np.hypot(r_vel[:, 0], r_vel[:, 1])))
+        notes.append(f"desired speed = peak reference speed {speed:.3f} m/s")
+    return speed
+
+
+def _controller_errors(reader: BagReader, *, base_stamp_ns: int, window: tuple[float, float]) -> dict[str, float]:
+    """RMS position [m] and heading [rad] errors of the controller's own topic in the window [stamp s]."""
+    te = read_vector3_stamped(reader, interface.TRACKING_ERROR_TOPIC)
+    te_t = (te.stamp_ns - base_stamp_ns) * _NS
+    w = (te_t >= window[0]) & (te_t <= window[1])
+    if not np.any(w):
+        return {}
+    return {
+        "controller_rms_position_error_m": float(np.sqrt(np.mean(te.vector[w, 0] ** 2 + te.vector[w, 1] ** 2))),
+        "controller_rms_heading_error_rad": float(np.sqrt(np.mean(wrap(te.vector[w, 2]) ** 2))),
+    }
 
 
 def _tracking_metrics(
@@ -302,7 +327,7 @@ def _torque_metrics(
     series["tau"] = tau_w
 
 
-def analyze_bag(
+def analyze_bag(  # noqa: PLR0915 (one pass over the open bag; its parts are the helpers above)
     path: Path,
     label: str | None = None,
     *,
@@ -351,7 +376,7 @@ def analyze_bag(
             which = interface.ODOM_TOPIC if o_stamp.size < 2 else interface.REFERENCE_TOPIC  # noqa: PLR2004
             msg = f"{path}: fewer than 2 distinct stamps on {which}"
             raise AnalysisError(msg)
-        lo, hi = _tracking_window(reader, o_log, o_stamp, r_stamp, base_log, notes)
+        lo, hi = _tracking_window(reader, o_log, o_stamp, r_stamp, base_log, notes=notes)
         in_win = (o_stamp >= lo) & (o_stamp <= hi)
         if np.count_nonzero(in_win) < 2:  # noqa: PLR2004
             msg = f"{path}: odometry and reference do not overlap in time (window {lo:.3f}..{hi:.3f} s of stamps)"
@@ -368,10 +393,7 @@ def analyze_bag(
         pose_d[:, 2] = pose[:, 2] - wrap(pose[:, 2] - pose_d[:, 2])
 
         if desired_speed is None:
-            desired_speed = _float(custom, "desired_speed", "asoc_ugv.desired_speed")
-            if desired_speed is None:
-                desired_speed = float(np.max(np.hypot(r_vel[:, 0], r_vel[:, 1])))
-                notes.append(f"desired speed = peak reference speed {desired_speed:.3f} m/s")
+            desired_speed = _desired_speed(custom, r_vel, notes)
         if torque_limit is None:
             torque_limit = _float(custom, "torque_limit", "asoc_ugv.torque_limit")
 
@@ -393,12 +415,7 @@ def analyze_bag(
 
         # The controller's own error topic, as a cross-check of the recomputed error.
         if interface.TRACKING_ERROR_TOPIC not in absent:
-            te = read_vector3_stamped(reader, interface.TRACKING_ERROR_TOPIC)
-            te_t = (te.stamp_ns - base_stamp) * _NS
-            w = (te_t >= lo) & (te_t <= hi)
-            if np.any(w):
-                m["controller_rms_position_error_m"] = float(np.sqrt(np.mean(te.vector[w, 0] ** 2 + te.vector[w, 1] ** 2)))
-                m["controller_rms_heading_error_rad"] = float(np.sqrt(np.mean(wrap(te.vector[w, 2]) ** 2)))
+            m.update(_controller_errors(reader, base_stamp_ns=base_stamp, window=(lo, hi)))
 
         # Torques and the control rate, on the window mapped to receive time.
         if interface.COMMAND_TOPIC not in absent:
@@ -477,7 +494,10 @@ def format_table(results: list[BagAnalysis]) -> str:
         if any(key in r.metrics for r in results):
             rows.append([title, *[_fmt(r.metrics[key] * scale) if key in r.metrics else "-" for r in results]])
     widths = [max(len(row[c]) for row in rows) for c in range(len(head))]
-    lines = ["  ".join(cell.ljust(widths[c]) if c == 0 else cell.rjust(widths[c]) for c, cell in enumerate(row)) for row in rows]
+    lines = [
+        "  ".join(cell.ljust(widths[c]) if c == 0 else cell.rjust(widths[c]) for c, cell in enumerate(row))
+        for row in rows
+    ]
     lines.insert(1, "  ".join("-" * w for w in widths))
     return "\n".join(lines)
 
@@ -490,7 +510,12 @@ def write_json(results: list[BagAnalysis], path: Path) -> None:
     """Metrics as JSON (NaN as null), with each bag's label, path and notes."""
     data = {
         "bags": [
-            {"label": r.label, "path": str(r.path), "metrics": {k: _json_value(v) for k, v in r.metrics.items()}, "notes": r.notes}
+            {
+                "label": r.label,
+                "path": str(r.path),
+                "metrics": {k: _json_value(v) for k, v in r.metrics.items()},
+                "notes": r.notes,
+            }
             for r in results
         ],
     }
@@ -524,7 +549,9 @@ def write_plots(results: list[BagAnalysis], out: Path) -> list[Path]:
     ax.legend()
     save(fig, "xy.png")
 
-    def over_time(name: str, title: str, ylabel: str, key: str, scale: float = 1.0, desired: str | None = None) -> None:
+    def over_time(
+        name: str, title: str, ylabel: str, key: str, scale: float = 1.0, *, desired: str | None = None
+    ) -> None:
         fig, ax = plt.subplots(figsize=(8, 4))
         for r in results:
             s = r.series
@@ -551,7 +578,7 @@ def write_plots(results: list[BagAnalysis], out: Path) -> list[Path]:
         r.series["phi_d"] = r.series["pose_d"][:, 2]
     over_time("heading.png", "heading phi", "phi [deg]", "phi", 180 / math.pi, desired="phi_d")
 
-    def per_bag(name: str, title: str, ylabel: str, tkey: str, ykey: str, scale: float, legend: str) -> None:
+    def per_bag(name: str, title: str, ylabel: str, tkey: str, ykey: str, *, scale: float, legend: str) -> None:
         have = [r for r in results if ykey in r.series]
         if not have:
             return
@@ -566,8 +593,16 @@ def write_plots(results: list[BagAnalysis], out: Path) -> list[Path]:
         axes[-1, 0].set_xlabel("time in the tracking window [s]")
         save(fig, name)
 
-    per_bag("casters.png", "absolute caster headings alpha", "alpha [deg]", "t", "alpha", 180 / math.pi, "caster ")
-    per_bag("torques.png", "wheel torque commands", "torque [N m]", "tau_t", "tau", 1.0, "wheel ")
+    per_bag(
+        "casters.png",
+        "absolute caster headings alpha",
+        "alpha [deg]",
+        "t",
+        "alpha",
+        scale=180 / math.pi,
+        legend="caster ",
+    )
+    per_bag("torques.png", "wheel torque commands", "torque [N m]", "tau_t", "tau", scale=1.0, legend="wheel ")
     return paths
 
 
@@ -579,15 +614,24 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument("bags", nargs="+", type=Path, help="bag directories (or .mcap files)")
     p.add_argument("--labels", nargs="+", help="column names, one per bag (default: metadata label or bag name)")
-    p.add_argument("--out", type=Path, help="directory for metrics.json and the PNG plots (created; default: none written)")
+    p.add_argument(
+        "--out", type=Path, help="directory for metrics.json and the PNG plots (created; default: none written)"
+    )
     p.add_argument("--json", type=Path, help="write the metrics JSON here (default: OUT/metrics.json)")
-    p.add_argument("--desired-speed", type=float, help="nominal path speed [m/s] (default: bag metadata, else peak reference speed)")
-    p.add_argument("--torque-limit", type=float, help="torque limit [N m] for the saturation count (default: bag metadata)")
+    p.add_argument(
+        "--desired-speed",
+        type=float,
+        help="nominal path speed [m/s] (default: bag metadata, else peak reference speed)",
+    )
+    p.add_argument(
+        "--torque-limit", type=float, help="torque limit [N m] for the saturation count (default: bag metadata)"
+    )
     p.add_argument("--no-plots", action="store_true", help="do not write PNG plots")
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the ``analyze`` command line; returns the exit code (see the module docstring)."""
     args = _parser().parse_args(argv)
     if args.labels is not None and len(args.labels) != len(args.bags):
         print(f"analyze: {len(args.labels)} labels for {len(args.bags)} bags", file=sys.stderr)
