@@ -55,8 +55,9 @@ from asoc_ugv_sim.bag import (
     read_times,
     read_vector3_stamped,
 )
+from asoc_ugv_sim.model import wrap_angle as wrap
 
-from .metrics import MetricsError, tracking_metrics, wrap
+from .metrics import MetricsError, tracking_metrics
 
 __all__ = [
     "NEEDED_TOPICS",

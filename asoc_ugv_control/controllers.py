@@ -12,14 +12,15 @@ variant, ``"paper"`` or ``"exact"``, and its own ``VehicleParams``), so the
 model a controller believes in can differ from the plant it drives:
 that is how model mismatch is studied (``reproduce``).
 
-Errors are ``e = X - X_d`` (MODEL_NOTES note 4); the heading error is wrapped to
+Errors are ``e = X - X_d`` (docs/model.md, correction 4); the heading error is wrapped to
 (-pi, pi] so that a vehicle at phi = pi - 0.1 tracking phi_d = -pi + 0.1 sees an
 error of -0.2 rad, not 2 pi - 0.2.
 
-Torque limit: with ``torque_limit`` set, every wheel torque is clipped to
-``[-limit, +limit]`` [N m] independently (each motor saturates on its own; the
-direction of the commanded body force is then not preserved) and every
-clipped value is counted in :attr:`saturation_count`.
+Torque limit: ``torque_limit`` [N m] is a float, ``math.inf`` (the default)
+for none. A finite limit clips every wheel torque to ``[-limit, +limit]``
+independently (each motor saturates on its own; the direction of the commanded
+body force is then not preserved) and every clipped value is counted in
+:attr:`saturation_count`.
 """
 
 from __future__ import annotations
@@ -56,19 +57,21 @@ def _gain(name: str, value: float | Sequence[float], *, allow_zero: bool, unit: 
     return g
 
 
-def _limit(value: float | None) -> float | None:
-    if value is None:
-        return None
-    value = float(value)
-    if not (math.isfinite(value) and value > 0.0):
-        raise ControllerError(f"torque_limit [N m] must be finite and > 0 (or None), got {value!r}")
-    return value
+def _limit(value: float) -> float:
+    """Validate a per-wheel torque limit [N m]: > 0, ``math.inf`` for none."""
+    try:
+        limit = float(value)
+    except (TypeError, ValueError):
+        raise ControllerError(f"torque_limit [N m] must be a number > 0 (math.inf: none), got {value!r}") from None
+    if not limit > 0.0:  # also NaN
+        raise ControllerError(f"torque_limit [N m] must be > 0 (math.inf: none), got {value!r}")
+    return limit
 
 
 class _TorqueController:
     """Shared input checking, state packing and torque saturation."""
 
-    def __init__(self, model: AsocModel, torque_limit: float | None) -> None:
+    def __init__(self, model: AsocModel, torque_limit: float) -> None:
         if not isinstance(model, AsocModel):
             raise ControllerError(f"model must be an AsocModel, got {type(model).__name__}")
         self.model = model
@@ -76,6 +79,7 @@ class _TorqueController:
         self.torque_limit = _limit(torque_limit)
         self.saturation_count = 0  # wheel torque values clipped to torque_limit so far
         self._x = np.zeros(model.nx)  # state handed to the model (wheel angles unused, left 0)
+        self._pose, self._velocity, self._alpha, _ = model.split(self._x)  # views into _x
         self._e = np.empty(3)
         self._edot = np.empty(3)
 
@@ -86,11 +90,10 @@ class _TorqueController:
     def _load(self, pose: Vector, velocity: Vector, alpha: Vector, wheel_speeds: Vector, ref: Reference) -> np.ndarray:
         """Check the inputs, fill the state vector and the errors e, edot; return the wheel speeds."""
         n = self.n
-        x = self._x
         try:
-            x[0:3] = pose
-            x[3:6] = velocity
-            x[6 : 6 + n] = alpha
+            self._pose[:] = pose
+            self._velocity[:] = velocity
+            self._alpha[:] = alpha
             omega = np.asarray(wheel_speeds, dtype=float)
             if omega.shape != (2 * n,):
                 raise ValueError(f"shape {omega.shape}")
@@ -104,20 +107,21 @@ class _TorqueController:
                 f"wheel_speeds ({2 * n},) and a Reference of (3,) arrays: {exc}"
             )
             raise ValueError(msg) from None
-        if not (np.isfinite(x[: 6 + n]).all() and np.isfinite(omega).all()):
+        if not (np.isfinite(self._pose).all() and np.isfinite(self._velocity).all()
+                and np.isfinite(self._alpha).all() and np.isfinite(omega).all()):
             msg = "controller input is not finite (pose, velocity, alpha or wheel speeds)"
             raise ValueError(msg)
         if not (np.isfinite(pd).all() and np.isfinite(vd).all() and np.isfinite(ref.acceleration).all()):
             msg = "reference is not finite"
             raise ValueError(msg)
         e = self._e
-        np.subtract(x[0:3], pd, out=e)  # e = X - X_d (MODEL_NOTES note 4)
+        np.subtract(self._pose, pd, out=e)  # e = X - X_d (docs/model.md, correction 4)
         e[2] = math.remainder(e[2], _TWO_PI)  # heading error wrapped to [-pi, pi]
-        np.subtract(x[3:6], vd, out=self._edot)
+        np.subtract(self._velocity, vd, out=self._edot)
         return omega
 
     def _saturate(self, tau: np.ndarray) -> np.ndarray:
-        if self.torque_limit is not None:
+        if self.torque_limit < math.inf:
             lim = self.torque_limit
             over = np.abs(tau) > lim
             if over.any():
@@ -146,8 +150,8 @@ class InverseDynamicsController(_TorqueController):
         ``K_P`` [1/s^2], per axis (X, Y, phi) or one for all; > 0.
     kd : float or (3,)
         ``K_D`` [1/s], per axis or one for all; >= 0.
-    torque_limit : float or None
-        Per-wheel torque limit [N m]; None for none.
+    torque_limit : float
+        Per-wheel torque limit [N m]; ``math.inf`` (default) for none.
     hold_period : float or None
         Zero-order-hold compensation (default None: off, eq. (32) at the measured
         state). A sampled controller holds its torque for one period ``T`` [s],
@@ -168,7 +172,7 @@ class InverseDynamicsController(_TorqueController):
         model: AsocModel,
         kp: float | Sequence[float] = 3.0,
         kd: float | Sequence[float] = 1.0,
-        torque_limit: float | None = None,
+        torque_limit: float = math.inf,
         *,
         hold_period: float | None = None,
     ) -> None:
@@ -199,9 +203,9 @@ class InverseDynamicsController(_TorqueController):
         if self.hold_period is not None:
             h = 0.5 * self.hold_period
             alpha_dot, _ = self.model.caster_rates(x)  # eq. (2)
-            x[0:3] += h * x[3:6] + (0.5 * h * h) * aq
-            x[3:6] += h * aq
-            x[6 : 6 + self.n] += h * alpha_dot
+            self._pose += h * self._velocity + (0.5 * h * h) * aq
+            self._velocity += h * aq
+            self._alpha += h * alpha_dot
         tau = self.model.inverse_dynamics(x, aq)  # eq. (32)
         return self._saturate(tau)
 
@@ -249,8 +253,8 @@ class KinematicController(_TorqueController):
         ``K`` [1/s], per axis or one for all; >= 0.
     wheel_gain : float
         ``K_w`` [N m s/rad]; > 0.
-    torque_limit : float or None
-        Per-wheel torque limit [N m]; None for none.
+    torque_limit : float
+        Per-wheel torque limit [N m]; ``math.inf`` (default) for none.
     feedforward : bool
         Add the model's torque for ``Xddot_d`` (default False, the prior work's law).
     """
@@ -260,7 +264,7 @@ class KinematicController(_TorqueController):
         model: AsocModel,
         kp: float | Sequence[float] = 3.0,
         wheel_gain: float = 2.0,
-        torque_limit: float | None = None,
+        torque_limit: float = math.inf,
         *,
         feedforward: bool = False,
     ) -> None:
@@ -285,7 +289,7 @@ class KinematicController(_TorqueController):
         np.multiply(self.kp, self._e, out=vc)
         np.subtract(ref.velocity, vc, out=vc)  # Xdot_c = Xdot_d - K e
         ff = self.model.inverse_dynamics(x, ref.acceleration) if self.feedforward else None
-        x[3:6] = vc
+        self._velocity[:] = vc
         _, omega_d = self.model.caster_rates(x)  # eq. (5): omega_d = A G Xdot_c
         tau = omega_d
         tau -= omega

@@ -44,16 +44,13 @@ import math
 
 import numpy as np
 
-__all__ = ["MetricsError", "detect_corners", "tracking_metrics", "wrap"]
+from asoc_ugv_sim.model import wrap_angle
+
+__all__ = ["MetricsError", "detect_corners", "tracking_metrics"]
 
 
 class MetricsError(ValueError):
     """The arrays given to a metric have inconsistent shapes or are empty."""
-
-
-def wrap(angle: np.ndarray) -> np.ndarray:
-    """Wrap angles [rad] to (-pi, pi]."""
-    return np.pi - np.mod(np.pi - np.asarray(angle, dtype=float), 2.0 * np.pi)
 
 
 def _series(name: str, a: np.ndarray | None, n: int, width: int | None) -> np.ndarray | None:
@@ -195,7 +192,7 @@ def tracking_metrics(  # noqa: PLR0913
     alpha = _series("alpha", alpha, n, -1)
 
     err = np.hypot(pose[:, 0] - pose_d[:, 0], pose[:, 1] - pose_d[:, 1])
-    head = np.abs(wrap(pose[:, 2] - pose_d[:, 2]))
+    head = np.abs(wrap_angle(pose[:, 2] - pose_d[:, 2]))
     speed = np.hypot(velocity[:, 0], velocity[:, 1])
     cruise = speed
     if speed_window is not None:

@@ -397,17 +397,17 @@ class Trajectory:
         acc = np.zeros(3)
         # blend of knot i (s after it) or of knot i + 1 (s before it); they never overlap
         h = self._h[i]
-        tau = s - sk[i]
-        if tau < h:
-            gap = tau - h
+        since = s - sk[i]  # [s] path time since knot i
+        if since < h:
+            gap = since - h
             pos += self._dv[i] * (gap * gap / (4.0 * h))
             vel += self._dv[i] * (gap / (2.0 * h))
             acc[:] = self._acc[i]
         elif i + 1 < sk.shape[0]:
             h = self._h[i + 1]
-            tau = sk[i + 1] - s
-            if tau <= h:  # right-continuous: the ramp's acceleration from its first instant
-                gap = h - tau
+            until = sk[i + 1] - s  # [s] path time until knot i + 1
+            if until <= h:  # right-continuous: the ramp's acceleration from its first instant
+                gap = h - until
                 pos += self._dv[i + 1] * (gap * gap / (4.0 * h))
                 vel += self._dv[i + 1] * (gap / (2.0 * h))
                 acc[:] = self._acc[i + 1]
@@ -468,11 +468,11 @@ class Trajectory:
             vel[on] += dv * (gap / (2.0 * h[on]))[:, None]
             acc[on] = self._acc[ic[on]]
         jc = np.minimum(i + 1, kk - 1)
-        tau = np.where(i + 1 < kk, sk[jc] - s, np.inf)
+        until = np.where(i + 1 < kk, sk[jc] - s, np.inf)  # [s] path time until knot i + 1
         hj = self._h[jc]
-        on = tau <= hj  # blend of knot i + 1, s just before it (right-continuous)
+        on = until <= hj  # blend of knot i + 1, s just before it (right-continuous)
         if on.any():
-            gap = hj[on] - tau[on]
+            gap = hj[on] - until[on]
             dv = self._dv[jc[on]]
             pos[on] += dv * (gap * gap / (4.0 * hj[on]))[:, None]
             vel[on] += dv * (gap / (2.0 * hj[on]))[:, None]

@@ -276,6 +276,19 @@ def test_torque_limit_clips_and_counts(cls: type) -> None:
 
 
 @pytest.mark.parametrize("cls", [InverseDynamicsController, KinematicController])
+def test_an_infinite_torque_limit_is_no_limit(cls: type) -> None:
+    model = AsocModel(PARAMS, "exact")
+    ctrl = cls(model, torque_limit=math.inf)
+    assert ctrl.torque_limit == math.inf == cls(model).torque_limit  # the default: none
+    x = _state(model, np.random.default_rng(3))
+    _, omega = model.caster_rates(x)
+    pose, velocity, alpha, _ = model.split(x)
+    ref = Reference(pose + 1e3, np.zeros(3), np.zeros(3))  # far away: large torques
+    assert np.abs(ctrl.compute(pose, velocity, alpha, omega, ref)).max() > 100.0
+    assert ctrl.saturation_count == 0
+
+
+@pytest.mark.parametrize("cls", [InverseDynamicsController, KinematicController])
 def test_non_finite_or_misshaped_input_raises(cls: type) -> None:
     model = AsocModel(PARAMS, "exact")
     ctrl = cls(model)
@@ -302,7 +315,8 @@ def test_bad_gains_and_limits() -> None:
     for kw in ({"kp": 0.0}, {"kp": (3.0, 3.0)}, {"kd": -1.0}, {"kp": math.nan}, {"torque_limit": 0.0}, {"hold_period": 0.0}):
         with pytest.raises(ControllerError):
             InverseDynamicsController(model, **kw)
-    for kw in ({"kp": -1.0}, {"wheel_gain": 0.0}, {"torque_limit": -1.0}):
+    for kw in ({"kp": -1.0}, {"wheel_gain": 0.0}, {"torque_limit": -1.0}, {"torque_limit": math.nan},
+               {"torque_limit": None}):
         with pytest.raises(ControllerError):
             KinematicController(model, **kw)
     with pytest.raises(ControllerError, match="AsocModel"):

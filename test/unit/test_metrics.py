@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from asoc_ugv_control.metrics import MetricsError, detect_corners, tracking_metrics, wrap
+from asoc_ugv_control.metrics import MetricsError, detect_corners, tracking_metrics
+from asoc_ugv_sim.model import wrap_angle
 
 DT = 0.001  # [s]
 
@@ -83,7 +84,7 @@ def _corner_run() -> dict[str, np.ndarray]:
     speed = 1.0 - 0.7 * np.maximum(0.0, 1.0 - np.abs(t - tc) / 0.4)
     vel = vel_d * speed[:, None]
     a0 = (math.pi / 2) * np.clip((t - 4.9) / 0.6, 0.0, 1.0)
-    a1 = wrap(math.pi - 0.05 - (math.pi / 2) * np.clip((t - 5.0) / 0.2, 0.0, 1.0))
+    a1 = wrap_angle(math.pi - 0.05 - (math.pi / 2) * np.clip((t - 5.0) / 0.2, 0.0, 1.0))
     return {"t": t, "pose_d": pose_d, "vel_d": vel_d, "vel": vel, "alpha": np.column_stack((a0, a1))}
 
 
@@ -174,4 +175,5 @@ def test_bad_input() -> None:
 
 
 def test_wrap() -> None:
-    np.testing.assert_allclose(wrap(np.array([math.pi, -math.pi, 3 * math.pi, 0.5, -0.5 - 2 * math.pi])), [math.pi, math.pi, math.pi, 0.5, -0.5])
+    angles = np.array([math.pi, -math.pi, 3 * math.pi, 0.5, -0.5 - 2 * math.pi])
+    np.testing.assert_allclose(wrap_angle(angles), [math.pi, math.pi, math.pi, 0.5, -0.5])
