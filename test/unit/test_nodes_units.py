@@ -397,13 +397,13 @@ def test_timer_mode_builds_paths_in_a_worker_and_the_latest_wins(context: Contex
         for pub in (ctl._pub_cmd, ctl._pub_ref, ctl._pub_err, ctl._pub_diag):  # noqa: SLF001
             assert pub.qos_profile.depth == 250
         built_on: list[tuple[str, int]] = []
-        make = ctl._make_trajectory  # noqa: SLF001
+        make = ctl.tracker.build
 
         def spy(poses: np.ndarray, stamps: np.ndarray, pose: np.ndarray) -> Any:
             built_on.append((threading.current_thread().name, poses.shape[0]))
             return make(poses, stamps, pose)
 
-        ctl._make_trajectory = spy  # type: ignore[method-assign]  # noqa: SLF001
+        ctl.tracker.build = spy  # type: ignore[method-assign]
         t_ns = 5_000_000_000
         _feed_state(ctl, t_ns, 1.0, 2.0)
         paths = []
@@ -412,23 +412,23 @@ def test_timer_mode_builds_paths_in_a_worker_and_the_latest_wins(context: Contex
             poses = np.column_stack((xs, np.full(n, 2.0), np.zeros(n)))
             paths.append(serialize_message(poses_to_path(poses, None, "odom", 0, PathMsg, PoseStamped)))
         gate = threading.Event()
-        ctl._builder.submit(gate.wait, 30.0)  # type: ignore[union-attr]  # noqa: SLF001  (hold the worker)
+        ctl._builder.executor.submit(gate.wait, 30.0)  # type: ignore[union-attr]  # noqa: SLF001  (hold the worker)
         for data in paths:
             ctl._on_path(data)  # noqa: SLF001  (the /path callback, raw)
         gate.set()
         # The callback only hands the message over: no trajectory yet on this thread.
-        assert ctl._trajectory is None  # noqa: SLF001
-        fut = ctl._building  # noqa: SLF001
+        assert ctl.tracker.trajectory is None
+        fut = ctl._builder.future  # type: ignore[union-attr]  # noqa: SLF001
         assert fut is not None
         fut.result(timeout=60.0)
         ctl._control(t_ns)  # noqa: SLF001  (a control tick installs what is ready)
-        assert ctl._trajectory is not None and len(ctl._trajectory) == 7  # noqa: SLF001
-        assert ctl._status == "tracking"  # noqa: SLF001
+        assert ctl.tracker.trajectory is not None and len(ctl.tracker.trajectory) == 7
+        assert ctl.tracker.status == "tracking"
         # Only the last path was built, on the worker thread; the two before it were superseded
         # by the time the worker had decoded them (decoded and counted, not built).
         assert len(built_on) == 1 and built_on[0][0].startswith("path_builder"), built_on
         assert built_on[0][1] == 7
-        assert ctl._paths == 3  # noqa: SLF001
+        assert ctl._builder.paths == 3  # type: ignore[union-attr]  # noqa: SLF001
     finally:
         ctl.destroy_node()
 
@@ -439,9 +439,9 @@ def test_lockstep_builds_paths_at_the_tick(context: Context) -> None:
         assert ctl._builder is None  # noqa: SLF001
         poses = np.array([(0.0, 0.0, 0.0), (1.0, 0.0, 0.0)])
         ctl._on_path(serialize_message(poses_to_path(poses, None, "odom", 0, PathMsg, PoseStamped)))  # noqa: SLF001
-        assert ctl._pending is not None and ctl._trajectory is None  # noqa: SLF001
+        assert ctl.tracker.pending and ctl.tracker.trajectory is None
         _feed_state(ctl, 0, 0.0, 0.0)  # a state: the lock-step answer builds and starts the path
-        assert ctl._trajectory is not None and ctl._pending is None  # noqa: SLF001
-        assert ctl._status == "tracking"  # noqa: SLF001
+        assert ctl.tracker.trajectory is not None and not ctl.tracker.pending
+        assert ctl.tracker.status == "tracking"
     finally:
         ctl.destroy_node()

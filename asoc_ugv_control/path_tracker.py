@@ -1,0 +1,398 @@
+"""The controller's path state machine, ROS-free: which reference to track, and its status.
+
+:class:`PathTracker` takes decoded paths (poses ``(N, 3)``, stamps ``(N,)`` [s]
+or NaN; an empty path means stop and hold; or the reason a path was rejected),
+the measured pose each control tick (or why there is no valid state) and the
+time ``now_ns`` [ns]. Each call returns an :class:`Output`: the
+:class:`~asoc_ugv_control.trajectory.Reference` to track this tick (None: zero
+torque), the status changes to publish in order, and the log lines
+(:class:`Event`) the node emits. The node only converts messages and runs the
+control law.
+
+States (the status strings)
+    ``idle`` (no path yet, or holding the pose an empty path or an abort left),
+    ``tracking``, ``complete`` (the end of the path reached: its last pose is
+    held), ``stale_odometry`` (no valid state this tick, while there is something
+    to track; the status before it comes back with the state) and
+    ``rejected: <why>`` (the last path was rejected; the current one goes on).
+
+Rules
+    * Prepend: a path whose first pose is farther than ``start_tolerance`` [m]
+      (or ``start_yaw_tolerance`` [rad]) from the vehicle starts at the vehicle:
+      its current pose is prepended, due ``max(dist / nominal_speed, |dyaw| /
+      nominal_yaw_rate)`` before the first stamp (untimed paths: timed at the
+      nominal rates anyway).
+    * A path starts at the first tick with a valid state after its receipt (the
+      trajectory time is 0 there); a new path preempts the current one.
+    * Abort: no valid state while tracking aborts the path (its reference runs on
+      in time while the vehicle is not controlled: resuming it later would pull
+      the vehicle towards a point metres away); when the state returns the
+      vehicle holds the pose it is at, status ``idle``.
+
+:class:`PathBuilder` (timer mode) decodes and builds paths on one worker thread
+so that a long path does not delay the control ticks; the latest path wins, a
+path superseded before it is built is dropped. In lock-step the node hands the
+decoded path to :meth:`PathTracker.set_path` and it is built at the tick (a
+reproducible run).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+
+from asoc_ugv_sim.model import wrap_angle
+
+from .trajectory import CornerMode, Reference, Trajectory, TrajectoryError
+
+__all__ = [
+    "Event",
+    "Output",
+    "PathBuilder",
+    "PathTracker",
+    "PreparedPath",
+    "TrackerConfig",
+    "describe_path",
+]
+
+IDLE = "idle"
+TRACKING = "tracking"
+COMPLETE = "complete"
+STALE = "stale_odometry"
+REJECTED = "rejected: "  # + why
+
+
+class Event(NamedTuple):
+    """One log line for the node: ``level`` is a :mod:`logging` level (INFO, WARNING, ERROR)."""
+
+    level: int
+    text: str
+    throttle: bool = False  # repeated every tick while the cause lasts: the node rate-limits it
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """What the tracker needs of the controller's parameters (see ``ControllerConfig``)."""
+
+    nominal_speed: float = 1.0  # [m/s] untimed paths, and the lead-in to a prepended pose
+    nominal_yaw_rate: float = 1.0  # [rad/s] likewise, for the heading
+    corner: CornerMode = "blend"
+    max_accel: float = 1.0  # [m/s^2] blend ramps
+    max_yaw_accel: float = 2.0  # [rad/s^2] blend ramps
+    start_tolerance: float = 0.05  # [m] prepend the current pose beyond this distance from the first pose
+    start_yaw_tolerance: float = 0.1  # [rad] ... or beyond this heading difference
+    sample_hold: float = 0.0  # [s] ``hold`` of Trajectory.sample (zero-order-hold compensation), 0: off
+
+
+@dataclass
+class PreparedPath:
+    """A decoded path: rejected (``why``), or poses and stamps and maybe its trajectory, already built."""
+
+    why: str | None = None
+    poses: np.ndarray | None = None  # (N, 3) x [m], y [m], yaw [rad]; N = 0: stop and hold
+    stamps: np.ndarray | None = None  # (N,) [s]
+    trajectory: Trajectory | None = None  # None with poses: built at the tick (no state yet, or empty)
+
+
+@dataclass
+class Output:
+    """What one call of the tracker asks of the node, in order."""
+
+    reference: Reference | None = None  # to track this tick; None: zero torque
+    t: float = 0.0  # [s] trajectory time of ``reference`` (0 while holding)
+    started: bool = False  # a trajectory was installed (the law's counters start again)
+    statuses: list[str] = field(default_factory=list)  # status changes to publish
+    events: list[Event] = field(default_factory=list)  # log lines
+
+
+def describe_path(poses: np.ndarray, stamps: np.ndarray, nominal_speed: float) -> list[Event]:
+    """Log lines of a path just decoded: stamps that will be ignored, and its size.
+
+    Parameters
+    ----------
+    poses : ndarray (N, 3)
+        The path's poses.
+    stamps : ndarray (N,)
+        Their stamps [s].
+    nominal_speed : float
+        [m/s] the speed the path is timed at if its stamps are ignored.
+    """
+    events = []
+    if poses.shape[0] > 1 and np.ptp(stamps) > 0.0 and not (np.diff(stamps) > 0.0).all():
+        k = int(np.argmax(np.diff(stamps) <= 0.0)) + 1
+        how = "repeats" if stamps[k] == stamps[k - 1] else "goes backwards"
+        events.append(Event(logging.WARNING, (
+            f"path stamps are not strictly increasing (pose {k}'s stamp {how}): the stamps are "
+            f"ignored and the path is timed at nominal_speed {nominal_speed:g} m/s")))
+    text = f"path received: {poses.shape[0]} poses" if poses.shape[0] else "empty path: stopping"
+    events.append(Event(logging.INFO, text))
+    return events
+
+
+class PathTracker:
+    """The path state machine; see the module docstring.
+
+    Parameters
+    ----------
+    config : TrackerConfig
+        Trajectory options and the prepend tolerances.
+    """
+
+    def __init__(self, config: TrackerConfig) -> None:
+        self.config = config
+        self._pending: tuple[np.ndarray, np.ndarray] | None = None  # to build at the next valid tick
+        self._trajectory: Trajectory | None = None
+        self._hold: Reference | None = None
+        self._t0_ns = 0  # [ns] when the trajectory started
+        self._complete = False
+        self._status = IDLE
+        self._base_status = IDLE  # the status a valid state brings back after stale_odometry
+
+    # -- state -----------------------------------------------------------------------------------
+
+    @property
+    def status(self) -> str:
+        """The current status string."""
+        return self._status
+
+    @property
+    def trajectory(self) -> Trajectory | None:
+        """The trajectory being tracked (also once complete), or None."""
+        return self._trajectory
+
+    @property
+    def holding(self) -> Reference | None:
+        """The pose held at rest (after an empty path or an abort), or None."""
+        return self._hold
+
+    @property
+    def pending(self) -> bool:
+        """Whether a path waits to be started at the next tick with a valid state."""
+        return self._pending is not None
+
+    @property
+    def active(self) -> bool:
+        """Whether there is anything to track or start (a trajectory, a hold or a pending path)."""
+        return self._trajectory is not None or self._hold is not None or self._pending is not None
+
+    # -- paths -----------------------------------------------------------------------------------
+
+    def build(self, poses: np.ndarray, stamps: np.ndarray, pose: np.ndarray) -> tuple[Trajectory, list[Event]]:
+        """Build the trajectory of a path for a vehicle at ``pose`` (prepended if away from the start).
+
+        Reads only the configuration, so a worker thread may call it.
+
+        Raises
+        ------
+        TrajectoryError
+            If the poses or stamps cannot make a trajectory.
+        """
+        cfg = self.config
+        events = []
+        first = poses[0]
+        dist = math.hypot(pose[0] - first[0], pose[1] - first[1])
+        dyaw = float(wrap_angle(pose[2] - first[2]))
+        if dist > cfg.start_tolerance or abs(dyaw) > cfg.start_yaw_tolerance:
+            here = np.array((pose[0], pose[1], first[2] + dyaw))
+            lead = max(dist / cfg.nominal_speed, abs(dyaw) / cfg.nominal_yaw_rate)  # [s]
+            poses = np.vstack((here, poses))
+            stamps = np.concatenate(([stamps[0] - lead], stamps))
+            events.append(Event(logging.INFO, f"vehicle {dist:.3f} m, {dyaw:.3f} rad from the path's start: "
+                                              "prepending the current pose"))
+        traj = Trajectory.from_poses(
+            poses, stamps, nominal_speed=cfg.nominal_speed, nominal_yaw_rate=cfg.nominal_yaw_rate,
+            corner=cfg.corner, max_accel=cfg.max_accel, max_yaw_accel=cfg.max_yaw_accel,
+        )
+        return traj, events
+
+    def reject(self, why: str) -> Output:
+        """Reject a path (``why``): status ``rejected: <why>``; the current path, if any, goes on."""
+        out = Output()
+        self._set_status(REJECTED + why, out)
+        return out
+
+    def set_path(self, poses: np.ndarray, stamps: np.ndarray) -> None:
+        """Take a new decoded path (N = 0: stop and hold); it is built and started at the next valid tick."""
+        self._pending = (poses, stamps)
+
+    # -- ticks -----------------------------------------------------------------------------------
+
+    def update(self, now_ns: int, pose: np.ndarray, ready: PreparedPath | None = None) -> Output:
+        """One tick with a valid state: start what is pending, sample the reference, detect completion.
+
+        Parameters
+        ----------
+        now_ns : int
+            [ns] the time of the tick.
+        pose : ndarray (3,)
+            The measured pose ``X [m], Y [m], phi [rad]``.
+        ready : PreparedPath, optional
+            A path the worker has made ready since the last tick; it starts now.
+        """
+        out = Output()
+        if self._status == STALE:
+            self._set_status(self._base_status, out)
+        if ready is not None:
+            self._accept(ready, now_ns, out)
+        if self._pending is not None:
+            self._start_pending(pose, now_ns, out)
+        traj = self._trajectory
+        if traj is not None:
+            out.t = t = (now_ns - self._t0_ns) * 1e-9
+            out.reference = traj.sample(t, hold=self.config.sample_hold)
+            if not self._complete and t >= traj.duration:
+                self._complete = True
+                self._base_status = COMPLETE
+                self._set_status(COMPLETE, out)
+                out.events.append(Event(logging.INFO, f"path complete (t = {t:.3f} s); holding the last pose"))
+        elif self._hold is not None:
+            out.reference = self._hold
+        return out
+
+    def no_state(self, why: str, *, building: bool = False) -> Output:
+        """One tick without a valid state (``why``): zero torque; abort a path being tracked.
+
+        ``building``: a path is being built elsewhere (it counts as something to track).
+        """
+        out = Output()
+        if not (self.active or building):
+            return out
+        out.events.append(Event(logging.WARNING, f"zero torque: {why}", throttle=True))
+        if self._trajectory is not None and self._pending is None:
+            self._trajectory = None
+            self._hold = None
+            self._pending = (np.empty((0, 3)), np.empty(0))  # hold the pose the state comes back with
+            self._base_status = IDLE
+            out.events.append(Event(logging.ERROR, "path aborted: no valid state while tracking; "
+                                                   "the vehicle will hold its pose until a new path comes"))
+        self._set_status(STALE, out)
+        return out
+
+    # -- internals -------------------------------------------------------------------------------
+
+    def _set_status(self, status: str, out: Output) -> None:
+        if status != self._status:
+            self._status = status
+            out.statuses.append(status)
+
+    def _accept(self, ready: PreparedPath, now_ns: int, out: Output) -> None:
+        if ready.why is not None:
+            self._set_status(REJECTED + ready.why, out)
+        elif ready.trajectory is None:
+            self._pending = (ready.poses, ready.stamps)  # type: ignore[assignment]
+        else:
+            self._pending = None
+            self._install(ready.trajectory, now_ns, out)
+
+    def _start_pending(self, pose: np.ndarray, now_ns: int, out: Output) -> None:
+        poses, stamps = self._pending  # type: ignore[misc]
+        self._pending = None
+        if poses.shape[0] == 0:
+            self._trajectory = None
+            self._hold = Reference(pose.copy(), np.zeros(3), np.zeros(3))
+            self._complete = False
+            self._base_status = IDLE
+            self._set_status(IDLE, out)
+            out.events.append(Event(logging.INFO, f"holding x {pose[0]:.3f} m, y {pose[1]:.3f} m"))
+            return
+        try:
+            traj, events = self.build(poses, stamps, pose)
+        except TrajectoryError as exc:
+            out.events.append(Event(logging.ERROR, f"path rejected: {exc}"))
+            self._set_status(REJECTED + str(exc), out)
+            return
+        out.events.extend(events)
+        self._install(traj, now_ns, out)
+
+    def _install(self, traj: Trajectory, now_ns: int, out: Output) -> None:
+        self._trajectory = traj
+        self._hold = None
+        self._t0_ns = now_ns
+        self._complete = False
+        self._base_status = TRACKING
+        self._set_status(TRACKING, out)
+        out.started = True
+        timing = "timed by stamps" if traj.timed_by_stamps else f"at {self.config.nominal_speed:g} m/s"
+        out.events.append(Event(logging.INFO, f"tracking {len(traj)} poses over {traj.duration:.2f} s "
+                                              f"({timing}, corners {traj.corner})"))
+
+
+class PathBuilder:
+    """Timer mode: paths decoded and built on one worker thread, the latest path wins.
+
+    Parameters
+    ----------
+    tracker : PathTracker
+        Whose :meth:`PathTracker.build` makes the trajectories.
+    latest_pose : callable
+        ``() -> ndarray (3,) or None``: the vehicle's latest pose, read when a build begins.
+    log : callable
+        ``(events) -> None``: emits log lines (from the worker thread too).
+    """
+
+    def __init__(self, tracker: PathTracker, latest_pose: Callable[[], np.ndarray | None],
+                 log: Callable[[list[Event]], None]) -> None:
+        self.tracker = tracker
+        self.executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="path_builder")
+        self.paths = 0  # paths decoded and accepted (counted on the worker thread only)
+        self._latest_pose = latest_pose
+        self._log = log
+        self._future: Future[PreparedPath] | None = None
+        self._seq = 0
+
+    @property
+    def busy(self) -> bool:
+        """Whether a path was submitted and not yet taken."""
+        return self._future is not None
+
+    @property
+    def future(self) -> Future[PreparedPath] | None:
+        """The build of the latest path submitted, until it is taken."""
+        return self._future
+
+    def submit(self, decode: Callable[[], PreparedPath]) -> None:
+        """Queue a path: ``decode()`` runs on the worker and returns it decoded (it logs its own rejections)."""
+        self._seq += 1
+        self._future = self.executor.submit(self._prepare, decode, self._seq)
+
+    def take(self) -> PreparedPath | None:
+        """Control thread: the latest path if the worker has made it ready, else None."""
+        fut = self._future
+        if fut is None or not fut.done():
+            return None
+        self._future = None
+        try:
+            return fut.result()
+        except Exception as exc:  # noqa: BLE001 - a bug in the worker must not end the control loop
+            self._log([Event(logging.ERROR, f"path rejected: {type(exc).__name__}: {exc}")])
+            return PreparedPath(why=str(exc))
+
+    def shutdown(self) -> None:
+        """Stop the worker without waiting for a build."""
+        self.executor.shutdown(wait=False, cancel_futures=True)
+
+    def _prepare(self, decode: Callable[[], PreparedPath], seq: int) -> PreparedPath:
+        """Worker thread: decode, check and build; the control thread installs the result."""
+        prepared = decode()
+        if prepared.why is not None:
+            return prepared
+        self.paths += 1
+        if prepared.poses is None or prepared.poses.shape[0] == 0:
+            return prepared
+        if seq != self._seq:  # a newer path is queued: its future replaced this one, never taken
+            return prepared
+        pose = self._latest_pose()
+        if pose is not None:
+            try:
+                prepared.trajectory, events = self.tracker.build(prepared.poses, prepared.stamps, pose)  # type: ignore[arg-type]
+            except TrajectoryError as exc:
+                events = [Event(logging.ERROR, f"path rejected: {exc}")]
+                prepared.why = str(exc)
+            self._log(events)
+        return prepared

@@ -1,0 +1,169 @@
+"""The measured state the control law needs, from one ``/odom`` and one ``/joint_states``.
+
+:func:`read_state` turns the latest odometry and joint states (joints matched by
+name once per name list, :class:`JointMap`) into a :class:`MeasuredState`
+(pose, inertial velocity, absolute caster headings ``alpha_i = swivel_i + phi``,
+wheel speeds) or a :class:`NoState` saying why there is none: none yet, joints
+missing, too old, an unusable orientation, or a non-finite value (named by its
+field or joint). It reads the messages' fields only (any object with the
+``nav_msgs/Odometry`` and ``sensor_msgs/JointState`` attributes will do).
+"""
+
+from __future__ import annotations
+
+import array
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from asoc_ugv_sim import interface
+from asoc_ugv_sim.ros_params import quaternion_to_yaw, stamp_to_ns
+
+__all__ = ["JointMap", "MeasuredState", "NoState", "odom_pose", "read_state"]
+
+
+@dataclass(frozen=True)
+class MeasuredState:
+    """The measured state the law needs, from one /odom and one /joint_states."""
+
+    pose: np.ndarray  # (3,) X, Y, phi [m, m, rad]
+    velocity: np.ndarray  # (3,) inertial Xdot, Ydot [m/s], phidot [rad/s]
+    alpha: np.ndarray  # (n,) absolute caster headings [rad]
+    wheel_speeds: np.ndarray  # (2n,) [rad/s]
+
+
+@dataclass(frozen=True)
+class NoState:
+    """No valid state this tick, and why."""
+
+    why: str
+    malformed: bool = False  # joint arrays shorter than the names: only warned, not a stale state
+
+
+class JointMap:
+    """Indices of one vehicle's swivel and wheel joints in a ``/joint_states`` name list.
+
+    Parameters
+    ----------
+    n : int
+        Number of casters.
+    """
+
+    def __init__(self, n: int) -> None:
+        self.swivel_names = interface.swivel_joint_names(n)
+        self.wheel_names = interface.wheel_joint_names(n)
+        self.names: tuple[str, ...] = ()  # the name list matched last
+        self.swivel_idx = np.zeros(n, dtype=np.intp)
+        self.wheel_idx = np.zeros(2 * n, dtype=np.intp)
+        self.ok = False  # every joint of the vehicle is in ``names``
+
+    def match(self, names: Sequence[str]) -> str | None:
+        """Match a name list (again only if it changed); return an error text if joints are missing."""
+        names = tuple(names)
+        if names == self.names:
+            return None
+        self.names = names
+        index = {name: i for i, name in enumerate(names)}
+        missing = [nm for nm in (*self.swivel_names, *self.wheel_names) if nm not in index]
+        self.ok = not missing
+        if missing:
+            return f"joint_states lacks joint(s) {', '.join(missing)}: no control until they come"
+        self.swivel_idx[:] = [index[nm] for nm in self.swivel_names]
+        self.wheel_idx[:] = [index[nm] for nm in self.wheel_names]
+        return None
+
+
+def odom_pose(odom: Any) -> np.ndarray | None:
+    """Return (X, Y, phi) of an odometry message, or None if there is none or it is not usable."""
+    if odom is None:
+        return None
+    q = odom.pose.pose.orientation
+    try:
+        yaw = quaternion_to_yaw(q.x, q.y, q.z, q.w)
+    except ValueError:
+        return None
+    p = odom.pose.pose.position
+    pose = np.array((p.x, p.y, yaw))
+    return pose if np.isfinite(pose).all() else None
+
+
+def _floats(values: Any) -> np.ndarray:
+    # rclpy hands float64[] fields over as array.array: view it without a copy
+    return np.frombuffer(values, dtype=np.float64) if isinstance(values, array.array) else np.asarray(values, float)
+
+
+def _yaw(odom: Any, joints: Any, joints_map: JointMap, now_ns: int, timeout: float | None) -> float | NoState:
+    """Check that there are messages, fresh and with every joint; return the odometry's yaw [rad]."""
+    if odom is None or joints is None:
+        return NoState("no odometry or joint states yet")
+    if not joints_map.ok:
+        return NoState("joint_states lacks joints of this vehicle")
+    if timeout is not None:
+        age = (now_ns - min(stamp_to_ns(odom.header.stamp), stamp_to_ns(joints.header.stamp))) * 1e-9  # [s]
+        if age > timeout:
+            return NoState(f"odometry or joint states {age:.3f} s old (> odom_timeout {timeout:g} s); "
+                           "with the simulator in sim or lockstep mode, run with use_sim_time:=true")
+    q = odom.pose.pose.orientation
+    try:
+        return quaternion_to_yaw(q.x, q.y, q.z, q.w)
+    except ValueError as exc:
+        return NoState(f"odometry orientation: {exc}")
+
+
+def read_state(
+    odom: Any, joints: Any, joints_map: JointMap, now_ns: int, timeout: float | None,
+) -> MeasuredState | NoState:
+    """Read the measured state from the latest messages.
+
+    Parameters
+    ----------
+    odom, joints : nav_msgs/Odometry, sensor_msgs/JointState or None
+        The latest of each (None: none yet); ``joints``' names matched by ``joints_map``.
+    joints_map : JointMap
+        Joint indices of the vehicle in ``joints``.
+    now_ns : int
+        [ns] the time of the tick, for the age check.
+    timeout : float or None
+        [s] the oldest stamp accepted (None: no age check, as in lock-step).
+    """
+    yaw = _yaw(odom, joints, joints_map, now_ns, timeout)
+    if isinstance(yaw, NoState):
+        return yaw
+    p = odom.pose.pose.position
+    tw = odom.twist.twist
+    c, s = math.cos(yaw), math.sin(yaw)
+    vx, vy = tw.linear.x, tw.linear.y  # base_link (REP 105) -> odom
+    pos = _floats(joints.position)
+    vel = _floats(joints.velocity)
+    if pos.shape[0] != len(joints_map.names) or vel.shape[0] != len(joints_map.names):
+        return NoState("joint_states without positions or velocities for every joint", malformed=True)
+    state = MeasuredState(
+        pose=np.array((p.x, p.y, yaw)),
+        velocity=np.array((c * vx - s * vy, s * vx + c * vy, tw.angular.z)),
+        alpha=pos[joints_map.swivel_idx] + yaw,
+        wheel_speeds=vel[joints_map.wheel_idx],
+    )
+    if not (np.isfinite(state.pose).all() and np.isfinite(state.velocity).all()
+            and np.isfinite(state.alpha).all() and np.isfinite(state.wheel_speeds).all()):
+        return NoState(_non_finite(odom, pos, vel, joints_map))
+    return state
+
+
+def _non_finite(odom: Any, pos: np.ndarray, vel: np.ndarray, joints_map: JointMap) -> str:
+    """Name the input that is not finite by its message, field or joint (the slow path)."""
+    p, tw = odom.pose.pose.position, odom.twist.twist
+    if not (math.isfinite(p.x) and math.isfinite(p.y)):
+        return f"/odom pose.position (x {p.x!r}, y {p.y!r}) is not finite"
+    if not (math.isfinite(tw.linear.x) and math.isfinite(tw.linear.y) and math.isfinite(tw.angular.z)):
+        return (f"/odom twist (linear.x {tw.linear.x!r}, linear.y {tw.linear.y!r}, "
+                f"angular.z {tw.angular.z!r}) is not finite")
+    for what, values, idx, names in (("position", pos, joints_map.swivel_idx, joints_map.swivel_names),
+                                     ("velocity", vel, joints_map.wheel_idx, joints_map.wheel_names)):
+        bad = ~np.isfinite(values[idx])
+        if bad.any():
+            i = int(np.argmax(bad))
+            return f"/joint_states {what} of {names[i]} is not finite ({float(values[idx][i])!r})"
+    return "odometry or joint states not finite"
