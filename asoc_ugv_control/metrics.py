@@ -48,6 +48,8 @@ from asoc_ugv_sim.model import wrap_angle
 
 __all__ = ["MetricsError", "detect_corners", "tracking_metrics"]
 
+_NO_TURN = 1e-3  # [rad] a heading change smaller than this across a corner's window is no turn
+
 
 class MetricsError(ValueError):
     """The arrays given to a metric have inconsistent shapes or are empty."""
@@ -131,7 +133,7 @@ def _first_crossing(t: np.ndarray, y: np.ndarray, level: float, rising: bool) ->
     return float(t[i - 1] + frac * (t[i] - t[i - 1]))
 
 
-def tracking_metrics(  # noqa: PLR0913
+def tracking_metrics(
     t: np.ndarray,
     pose: np.ndarray,
     pose_d: np.ndarray,
@@ -217,39 +219,55 @@ def tracking_metrics(  # noqa: PLR0913
     windows = _windows(t, corners, speed_window)
     out["n_corners"] = float(len(windows))
     if desired_speed is not None:
-        if not desired_speed > 0.0:
-            raise MetricsError(f"desired_speed [m/s] must be > 0, got {desired_speed!r}")
-        level = (1.0 - speed_tolerance) * desired_speed
-        lows, regains = [], []
-        for i0, _ic, i1 in windows:
-            tw, sw = t[i0:i1], speed[i0:i1]
-            j = int(np.argmin(sw))
-            lows.append(float(sw[j]))
-            if sw[j] >= level:
-                regains.append(0.0)
-                continue
-            t_drop = _first_crossing(tw, sw, level, rising=False)
-            t_back = _first_crossing(tw[j:], sw[j:], level, rising=True)
-            regains.append(t_back - t_drop)
-        out["min_corner_speed_pct"] = 100.0 * min(lows) / desired_speed if lows else math.nan
-        finite = [r for r in regains if math.isfinite(r)]
-        nan_any = len(finite) < len(regains)
-        out["time_to_regain_speed_s"] = math.nan if (not regains or nan_any) else float(np.mean(finite))
-        out["max_time_to_regain_speed_s"] = math.nan if (not regains or nan_any) else float(np.max(finite))
+        out.update(_corner_speed_metrics(t, speed, windows, desired_speed, speed_tolerance))
     if alpha is not None:
-        if not 0 <= caster_index < alpha.shape[1]:
-            raise MetricsError(f"caster_index must be in [0, {alpha.shape[1]}), got {caster_index}")
-        a = np.unwrap(alpha[:, caster_index])
-        turns = []
-        for i0, _ic, i1 in windows:
-            tw, aw = t[i0:i1], a[i0:i1]
-            change = aw[-1] - aw[0]
-            if abs(change) < 1e-3:
-                continue
-            rel = (aw - aw[0]) / change  # 0 before the turn, 1 after it
-            t05 = _first_crossing(tw, rel, 0.05, rising=True)
-            t95 = _first_crossing(tw, rel, 0.95, rising=True)
-            if math.isfinite(t05) and math.isfinite(t95):
-                turns.append(t95 - t05)
-        out["caster_quarter_turn_time_s"] = float(np.mean(turns)) if turns else math.nan
+        out["caster_quarter_turn_time_s"] = _caster_turn_time(t, alpha, windows, caster_index)
     return out
+
+
+def _corner_speed_metrics(
+    t: np.ndarray, speed: np.ndarray, windows: list[tuple[int, int, int]], desired_speed: float, tolerance: float,
+) -> dict[str, float]:
+    """``min_corner_speed_pct``, ``time_to_regain_speed_s``, ``max_time_to_regain_speed_s`` over the windows."""
+    if not desired_speed > 0.0:
+        raise MetricsError(f"desired_speed [m/s] must be > 0, got {desired_speed!r}")
+    level = (1.0 - tolerance) * desired_speed  # [m/s]
+    lows, regains = [], []
+    for i0, _ic, i1 in windows:
+        tw, sw = t[i0:i1], speed[i0:i1]
+        j = int(np.argmin(sw))
+        lows.append(float(sw[j]))
+        if sw[j] >= level:
+            regains.append(0.0)
+            continue
+        t_drop = _first_crossing(tw, sw, level, rising=False)
+        t_back = _first_crossing(tw[j:], sw[j:], level, rising=True)
+        regains.append(t_back - t_drop)
+    finite = [r for r in regains if math.isfinite(r)]
+    nan_any = len(finite) < len(regains)
+    return {
+        "min_corner_speed_pct": 100.0 * min(lows) / desired_speed if lows else math.nan,
+        "time_to_regain_speed_s": math.nan if (not regains or nan_any) else float(np.mean(finite)),
+        "max_time_to_regain_speed_s": math.nan if (not regains or nan_any) else float(np.max(finite)),
+    }
+
+
+def _caster_turn_time(
+    t: np.ndarray, alpha: np.ndarray, windows: list[tuple[int, int, int]], caster_index: int,
+) -> float:
+    """``caster_quarter_turn_time_s``: mean 5 % to 95 % time of one caster's heading change over the windows."""
+    if not 0 <= caster_index < alpha.shape[1]:
+        raise MetricsError(f"caster_index must be in [0, {alpha.shape[1]}), got {caster_index}")
+    a = np.unwrap(alpha[:, caster_index])
+    turns = []
+    for i0, _ic, i1 in windows:
+        tw, aw = t[i0:i1], a[i0:i1]
+        change = aw[-1] - aw[0]
+        if abs(change) < _NO_TURN:
+            continue
+        rel = (aw - aw[0]) / change  # 0 before the turn, 1 after it
+        t05 = _first_crossing(tw, rel, 0.05, rising=True)
+        t95 = _first_crossing(tw, rel, 0.95, rising=True)
+        if math.isfinite(t05) and math.isfinite(t95):
+            turns.append(t95 - t05)
+    return float(np.mean(turns)) if turns else math.nan
