@@ -70,19 +70,10 @@ from std_msgs.msg import Float64MultiArray, String
 
 from asoc_ugv_sim.model import AsocModel, wrap_angle
 from asoc_ugv_sim.params import ParameterError
-from asoc_ugv_sim.ros_params import (
-    PathConversionError,
-    config_help,
-    decode_path,
-    declare_config,
-    declare_vehicle_params,
-    ns_to_stamp,
-    param,
-    quaternion_to_yaw,
-    run_node,
-    stamp_to_ns,
-    vehicle_help,
-)
+from asoc_ugv_sim.conversions import ns_to_stamp, quaternion_to_yaw, stamp_to_ns
+from asoc_ugv_sim.node_params import config_help, declare_config, declare_vehicle_params, param, vehicle_help
+from asoc_ugv_sim.node_runtime import run_node
+from asoc_ugv_sim.path_codec import PathConversionError, decode_path
 
 from .controllers import InverseDynamicsController, KinematicController
 from .trajectory import Reference, Trajectory, TrajectoryError

@@ -38,7 +38,8 @@ from pathlib import Path as FilePath
 import numpy as np
 import yaml
 
-from asoc_ugv_sim.ros_params import poses_to_path, wants_help
+from asoc_ugv_sim.conversions import poses_to_path
+from asoc_ugv_sim.node_runtime import wants_help
 
 from .shapes import SHAPES, ShapeError, make_path
 

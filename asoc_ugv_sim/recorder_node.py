@@ -44,7 +44,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
 from .bag import BagError, BagWriteError, BagWriter, UnknownMessageTypeError, message_definition, recover_bag
-from .ros_params import float_range, freeze_startup_objects, int_range, read_only_descriptor
+from .node_runtime import freeze_startup_objects
 
 __all__ = ["RecorderConfig", "RecorderNode", "main", "to_bag_qos"]
 

@@ -65,9 +65,11 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from ._kernels import _solve3_sym
+from .conversions import ns_to_stamp
 from .model import AsocModel, wrap_angle
+from .node_params import config_help, declare_config, declare_vehicle_params, param, vehicle_help
+from .node_runtime import run_node
 from .params import ParameterError, VehicleParams
-from .ros_params import config_help, declare_config, declare_vehicle_params, ns_to_stamp, param, run_node, vehicle_help
 
 __all__ = ["CommandGate", "SimulatorConfig", "SimulatorNode", "WheelOdometry", "joint_names", "main"]
 

@@ -200,7 +200,7 @@ class Monitor:
         from geometry_msgs.msg import PoseStamped
         from nav_msgs.msg import Path as PathMsg
 
-        from asoc_ugv_sim.ros_params import poses_to_path
+        from asoc_ugv_sim.conversions import poses_to_path
 
         msg = poses_to_path(poses, None, "odom", self.node.get_clock().now().nanoseconds, PathMsg, PoseStamped)
         self._path_pub.publish(msg)
@@ -363,7 +363,7 @@ def run_probe(args: argparse.Namespace) -> int:
     from std_msgs.msg import Float64MultiArray
 
     from asoc_ugv_sim import AsocModel, VehicleParams, wrap_angle
-    from asoc_ugv_sim.ros_params import ns_to_stamp, poses_to_path
+    from asoc_ugv_sim.conversions import ns_to_stamp, poses_to_path
     from asoc_ugv_sim.simulator_node import joint_names
 
     model = AsocModel(VehicleParams.table2(), "exact")

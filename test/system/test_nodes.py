@@ -50,9 +50,9 @@ from asoc_ugv_control.controllers import InverseDynamicsController
 from asoc_ugv_control.send_path import timed_stamps
 from asoc_ugv_control.shapes import make_path
 from asoc_ugv_control.trajectory import Trajectory
+from asoc_ugv_sim.conversions import path_to_poses, poses_to_path, quaternion_to_yaw, yaw_to_quaternion
 from asoc_ugv_sim.model import AsocModel, wrap_angle
 from asoc_ugv_sim.params import load_vehicle_params
-from asoc_ugv_sim.ros_params import path_to_poses, poses_to_path, quaternion_to_yaw, yaw_to_quaternion
 from asoc_ugv_sim.simulator_node import joint_names
 
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)

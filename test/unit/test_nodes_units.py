@@ -31,16 +31,15 @@ from asoc_ugv_control.controller_node import ControllerConfig, ControllerNode
 from asoc_ugv_control.send_path import PathFileError, load_poses, main as send_path_main, timed_stamps
 from asoc_ugv_sim.model import AsocModel, wrap_angle
 from asoc_ugv_sim.params import ParameterError, VehicleParams, load_params_section
-from asoc_ugv_sim.ros_params import (
+from asoc_ugv_sim.conversions import (
     PathConversionError,
-    declare_config,
-    declare_vehicle_params,
     ns_to_stamp,
     path_to_poses,
     poses_to_path,
     quaternion_to_yaw,
     yaw_to_quaternion,
 )
+from asoc_ugv_sim.node_params import declare_config, declare_vehicle_params
 from asoc_ugv_sim.simulator_node import CommandGate, SimulatorConfig, SimulatorNode, WheelOdometry, joint_names
 
 TABLE2 = VehicleParams.table2()
@@ -330,7 +329,8 @@ def test_decode_path_equals_the_message_conversion_for_any_frame_length_and_size
     from nav_msgs.msg import Path  # noqa: PLC0415
     from rclpy.serialization import serialize_message  # noqa: PLC0415
 
-    from asoc_ugv_sim.ros_params import decode_path, path_to_poses, poses_to_path  # noqa: PLC0415
+    from asoc_ugv_sim.conversions import path_to_poses, poses_to_path  # noqa: PLC0415
+    from asoc_ugv_sim.path_codec import decode_path
 
     rng = np.random.default_rng(7)
     # frame ids of 1..8 characters move the 8-byte alignment of the doubles in every way
@@ -352,7 +352,8 @@ def test_decode_path_finds_a_foreign_pose_frame_and_bad_values_by_index() -> Non
     from nav_msgs.msg import Path  # noqa: PLC0415
     from rclpy.serialization import serialize_message  # noqa: PLC0415
 
-    from asoc_ugv_sim.ros_params import PathConversionError, decode_path, poses_to_path  # noqa: PLC0415
+    from asoc_ugv_sim.conversions import poses_to_path  # noqa: PLC0415
+    from asoc_ugv_sim.path_codec import PathConversionError, decode_path
 
     msg = poses_to_path(np.zeros((5, 3)), None, "odom", 0, Path, PoseStamped)
     for other in ("map1", "base_link"):  # same length (strided view differs) and another length (fallback)

@@ -1,0 +1,319 @@
+"""The body of every node's ``main``: :func:`run_node` (arguments, ``rclpy.init``, signals, executor, exit code).
+
+Every node (simulator, controller, recorder, replay) starts and stops the same way:
+
+* ``-h``/``--help`` prints the usage without starting ROS; any other argument
+  outside ``--ros-args`` is a usage error (exit code 2).
+* Every ``--params-file`` is read before rcl does: a missing or non-YAML file is a
+  one-line message (exit code 2), and the node gets the files' sections with its
+  context (:class:`~asoc_ugv_sim.node_params.NodeContext`) to refuse unknown keys.
+* The node is built by ``factory(context=...)``. A bad value or input raises
+  :class:`~asoc_ugv_sim.params.ParameterError` (printed as ``<prog>: bad parameter:
+  ...``, exit code 2) or one of the node's own error classes given in ``errors``
+  (printed as ``<prog>: ...`` with the exit code given for it); never ``SystemExit``.
+* SIGINT and SIGTERM end the spin with the context still valid, so that a node can
+  publish a last message (the controller's zero torque).
+
+A node may have three hooks, all optional:
+
+``done``
+    a ``rclpy.task.Future``; the run ends when it completes (the replay at the end
+    of its bag).
+``on_exit()``
+    runs after the spin while the context is still valid (a last message).
+``on_shutdown()``
+    runs after that in every case, before the node is destroyed (the recorder
+    closes its bag, the replay its reader); an error of ``errors`` raised here is
+    printed and gives the exit code (the recorder's failed bag write: 1).
+
+This module imports rclpy only when a node is run, so that a tool's ``--help``
+stays fast.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import gc
+import os
+import signal
+import sys
+import textwrap
+import types
+from collections.abc import Callable, Mapping, Sequence
+from typing import TYPE_CHECKING, Any
+
+from .params import ParameterError, load_params_section
+
+if TYPE_CHECKING:
+    from .node_params import ParamsFileSection
+
+__all__ = [
+    "EXECUTOR_ENV",
+    "executor_kind",
+    "freeze_startup_objects",
+    "params_file_sections",
+    "run_node",
+    "wants_help",
+]
+
+
+class _RefusedError(Exception):
+    """The command line is refused before ROS starts; the message is the whole line to print."""
+
+
+def wants_help(argv: Sequence[str]) -> bool:
+    """Tell whether ``-h``/``--help`` is among the non-ROS arguments (``argv[0]`` is the program)."""
+    for arg in argv[1:]:
+        if arg == "--ros-args":
+            return False
+        if arg in ("-h", "--help"):
+            return True
+    return False
+
+
+def run_node(
+    prog: str,
+    usage: str,
+    factory: Callable[..., Any],
+    args: Sequence[str] | None = None,
+    *,
+    errors: Mapping[type[Exception], int] | None = None,
+    executor: str | None = None,
+) -> int:
+    """Run one node: the body of a node's ``main``; returns the exit code (see the module docstring).
+
+    Parameters
+    ----------
+    prog
+        Program and node name (the params-file section checked, the prefix of every message).
+    usage
+        Printed for ``--help``.
+    factory
+        Builds the node: ``factory(context=context)`` (a node class taking ``Node`` kwargs will do).
+    args
+        As ``sys.argv`` (program name first); ``None``: ``sys.argv``.
+    errors
+        The node's own error classes -> exit code, for start-up (and ``on_shutdown``) errors
+        that are the user's: printed in one line, no traceback.
+    executor
+        ``events`` or ``single``; ``None``: :func:`executor_kind` (from :data:`EXECUTOR_ENV`).
+
+    Notes
+    -----
+    Why not rclpy's own signal handlers: they shut the context down before the
+    spin returns, so nothing can be published any more. And why not a handler
+    that raises KeyboardInterrupt: it may fire inside rclpy's conversion of a
+    message (pybind11 then turns it into a RuntimeError and the node dies with a
+    traceback). Here the handler completes a future and triggers a guard
+    condition, which wakes the executor at once; the spin is a ``spin_once`` loop
+    that ends when that future (or the node's ``done``) completes.
+    """
+    argv = list(sys.argv if args is None else args)
+    if wants_help(argv):
+        print(textwrap.dedent(usage).strip())
+        return 0
+    try:
+        sections, events = _preflight(prog, argv, executor)
+    except _RefusedError as exc:
+        _say(str(exc))
+        return 2
+    return _run(prog, argv, factory, sections, events=events, errors=dict(errors or {}))
+
+
+def _preflight(prog: str, argv: list[str], executor: str | None) -> tuple[list[ParamsFileSection], bool]:
+    """Check the command line before ROS starts: (params-file sections, events executor?)."""
+    from rclpy.utilities import remove_ros_args  # noqa: PLC0415 (lazy: rclpy is slow to import)
+
+    try:
+        sections = params_file_sections(argv, prog)
+    except ParameterError as exc:
+        raise _RefusedError(f"{prog}: bad parameter: {exc}") from None
+    try:
+        extra = remove_ros_args(argv)[1:]
+    except Exception as exc:  # noqa: BLE001  (rcl's argument errors: RCLInvalidROSArgsError)
+        raise _RefusedError(f"{prog}: bad --ros-args: {exc}") from None
+    if extra:
+        raise _RefusedError(
+            f"{prog}: unexpected argument(s) {' '.join(extra)}; parameters go after --ros-args "
+            f"(-p name:=value, --params-file FILE); see {prog} --help"
+        )
+    try:
+        kind = executor_kind() if executor is None else executor
+    except ParameterError as exc:
+        raise _RefusedError(f"{prog}: {exc}") from None
+    if kind not in _EXECUTORS:
+        msg = f"executor {kind!r}: must be one of {_EXECUTORS}"
+        raise ValueError(msg)
+    return sections, kind == "events"
+
+
+def _run(
+    prog: str,
+    argv: list[str],
+    factory: Callable[..., Any],
+    sections: list[ParamsFileSection],
+    *,
+    events: bool,
+    errors: dict[type[Exception], int],
+) -> int:
+    """Start ROS, build and spin the node, wind down; returns the exit code."""
+    import rclpy  # noqa: PLC0415 (lazy: rclpy is slow to import)
+    from rclpy.executors import ExternalShutdownException  # noqa: PLC0415
+    from rclpy.signals import SignalHandlerOptions  # noqa: PLC0415
+    from rclpy.task import Future  # noqa: PLC0415
+
+    from .node_params import NodeContext  # noqa: PLC0415 (imports rclpy)
+
+    stop = Future()
+    wake: list[Any] = []  # the guard condition, once the node exists
+
+    def on_signal(signum: int, frame: types.FrameType | None) -> None:
+        if not wake:
+            raise KeyboardInterrupt  # still starting up: nothing to wind down
+        stop.set_result(signum)
+        wake[0].trigger()
+
+    context = NodeContext(sections)
+    try:
+        rclpy.init(args=argv, context=context, signal_handler_options=SignalHandlerOptions.NO)
+    except Exception as exc:  # noqa: BLE001  (rcl's argument/params-file errors are RuntimeErrors)
+        _say(f"{prog}: cannot start: {exc}")
+        return 2
+    old_int = signal.signal(signal.SIGINT, on_signal)
+    old_term = signal.signal(signal.SIGTERM, on_signal)
+    node = None
+    code = 0
+    try:
+        try:
+            node = factory(context=context)
+        except ParameterError as exc:
+            _say(f"{prog}: bad parameter: {exc}")
+            return 2
+        except tuple(errors) as exc:
+            _say(f"{prog}: {exc}")
+            return _code_of(exc, errors)
+        wake.append(_wake_guard(node, events=events))
+        freeze_startup_objects()
+        with contextlib.suppress(KeyboardInterrupt, ExternalShutdownException):
+            _spin(node, stop, events=events)
+        on_exit = getattr(node, "on_exit", None)
+        if on_exit is not None and rclpy.ok(context=context):
+            on_exit()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        if node is not None:
+            code = _shut_down(prog, node, errors) or code
+        rclpy.try_shutdown(context=context)
+        signal.signal(signal.SIGINT, old_int)
+        signal.signal(signal.SIGTERM, old_term)
+    return code
+
+
+def _code_of(exc: Exception, errors: Mapping[type[Exception], int]) -> int:
+    return next(code for cls, code in errors.items() if isinstance(exc, cls))
+
+
+def _shut_down(prog: str, node: Any, errors: Mapping[type[Exception], int]) -> int:
+    """Run the node's ``on_shutdown`` (if any) and destroy the node; returns the exit code."""
+    code = 0
+    try:
+        on_shutdown = getattr(node, "on_shutdown", None)
+        if on_shutdown is not None:
+            on_shutdown()
+    except tuple(errors) as exc:
+        _say(f"{prog}: {exc}")
+        code = _code_of(exc, errors)
+    finally:
+        node.destroy_node()
+    return code
+
+
+def _wake_guard(node: Any, *, events: bool) -> Any:
+    """Make the guard condition the signal handler triggers to wake the executor at once."""
+    if events:
+        # The EventsExecutor refuses guard conditions: this one is not the node's (triggering
+        # it is harmless); the spin loop sees the stop future within its 0.1 s timeout.
+        from rclpy.guard_condition import GuardCondition  # noqa: PLC0415
+
+        return GuardCondition(None, None, context=node.context)
+    return node.create_guard_condition(lambda: None)
+
+
+def _say(text: str) -> None:
+    print(text, file=sys.stderr, flush=True)
+
+
+#: Environment variable choosing run_node's executor: ``events`` (the default) or ``single``.
+EXECUTOR_ENV = "ASOC_UGV_EXECUTOR"
+_EXECUTORS = ("events", "single")
+
+
+def executor_kind() -> str:
+    """Return the executor :func:`run_node` spins with: ``events`` or ``single`` (from :data:`EXECUTOR_ENV`).
+
+    ``events`` is rclpy's ``EventsExecutor`` (C++; about 6 us per callback against
+    0.1-0.3 ms of Python for the ``SingleThreadedExecutor``, see docs/benchmarks.md);
+    ``single`` is the ``SingleThreadedExecutor``, the fallback (and what the recorder and
+    the replay use: their messages do not go through the executor).
+    """
+    kind = os.environ.get(EXECUTOR_ENV, "events").strip().lower() or "events"
+    if kind not in _EXECUTORS:
+        msg = f"{EXECUTOR_ENV}={kind!r}: must be one of {_EXECUTORS}"
+        raise ParameterError(msg)
+    return kind
+
+
+def _spin(node: Any, stop: Any, *, events: bool = True) -> None:
+    """Spin ``node`` until ``stop`` or the node's ``done`` future is done, or the context ends.
+
+    With rclpy's ``EventsExecutor`` (``events``) or a ``SingleThreadedExecutor``, driven by
+    ``spin_once`` with a 0.1 s timeout either way: in the Jazzy wheels the events executor's
+    own ``spin()``/``spin_until_future_complete()`` busy-wait and do not see signals, and
+    ``spin_until_future_complete`` of the single-threaded one adds a done-callback to the
+    future at every spin (ros2/rclpy#1371: memory grows by ~700 B per control step).
+    """
+    import rclpy  # noqa: PLC0415
+    from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415
+    from rclpy.experimental import EventsExecutor  # noqa: PLC0415
+
+    done = getattr(node, "done", None)
+    executor = (EventsExecutor if events else SingleThreadedExecutor)(context=node.context)
+    executor.add_node(node)
+    try:
+        while rclpy.ok(context=node.context) and not stop.done() and not (done is not None and done.done()):
+            executor.spin_once(timeout_sec=0.1)
+    finally:
+        executor.remove_node(node)
+        executor.shutdown()
+
+
+def freeze_startup_objects() -> int:
+    """Exempt every object alive now from garbage collection; returns how many.
+
+    Call once the node is built, before it spins. The imports (numba, numpy, rclpy) and
+    the node leave some 70 000 long-lived objects; without this, every full collection
+    traverses them all (about 22 ms on the 2-core test machine, a stall in the middle
+    of a control period). Objects created later are collected as usual.
+    """
+    gc.collect()
+    gc.freeze()
+    return gc.get_freeze_count()
+
+
+def params_file_sections(argv: Sequence[str], node_name: str) -> list[ParamsFileSection]:
+    """Read every ``--params-file`` of ``argv`` before rcl does: (file, section, parameters).
+
+    A missing, unreadable or non-YAML file is a :class:`ParameterError` naming the
+    file (rcl would fail with a traceback). Sections are ``/**`` and the node's own.
+    """
+    out: list[ParamsFileSection] = []
+    args = list(argv)
+    for i, arg in enumerate(args):
+        if arg == "--params-file" and i + 1 < len(args):
+            path = args[i + 1]
+            out.append((path, "/**", load_params_section(path)))  # raises for a missing or non-YAML file
+            out.append((path, node_name, load_params_section(path, node_name)))
+    return out
