@@ -98,12 +98,17 @@ class ParamSpec:
         if self.choices:
             parts.append("one of " + ", ".join(self.choices))
         if self.gt is not None:
-            parts.append(f"> {self.gt:g}")
+            parts.append(f"> {_num(self.gt)}")
         if self.lo is not None:
-            parts.append(f">= {self.lo:g}")
+            parts.append(f">= {_num(self.lo)}")
         if self.hi is not None:
-            parts.append(f"<= {self.hi:g}")
+            parts.append(f"<= {_num(self.hi)}")
         return ", ".join(parts)
+
+
+def _num(value: float) -> str:
+    """Format a bound for a message: whole numbers in full (``67108864``, not ``6.71089e+07``), others ``:g``."""
+    return str(int(value)) if float(value).is_integer() and abs(value) < 2**53 else f"{value:g}"
 
 
 def param(
@@ -256,11 +261,11 @@ def _check_array(name: str, kind: str, value: Any, spec: ParamSpec) -> tuple[Any
 
 def _check_range(name: str, value: float, spec: ParamSpec) -> None:
     if spec.gt is not None and not value > spec.gt:
-        raise ParameterError(f"{name}: must be > {spec.gt:g}, got {value!r} ({spec.text()})")
+        raise ParameterError(f"{name}: must be > {_num(spec.gt)}, got {value!r} ({spec.text()})")
     if spec.lo is not None and value < spec.lo:
-        raise ParameterError(f"{name}: must be >= {spec.lo:g}, got {value!r} ({spec.text()})")
+        raise ParameterError(f"{name}: must be >= {_num(spec.lo)}, got {value!r} ({spec.text()})")
     if spec.hi is not None and value > spec.hi:
-        raise ParameterError(f"{name}: must be <= {spec.hi:g}, got {value!r} ({spec.text()})")
+        raise ParameterError(f"{name}: must be <= {_num(spec.hi)}, got {value!r} ({spec.text()})")
 
 
 def declare_config(node: Any, cls: type[T], prefix: str = "") -> T:

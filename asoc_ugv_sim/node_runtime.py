@@ -53,6 +53,7 @@ __all__ = [
     "freeze_startup_objects",
     "params_file_sections",
     "run_node",
+    "split_ros_args",
     "wants_help",
 ]
 
@@ -69,6 +70,19 @@ def wants_help(argv: Sequence[str]) -> bool:
         if arg in ("-h", "--help"):
             return True
     return False
+
+
+def split_ros_args(args: Sequence[str]) -> tuple[list[str], list[str]]:
+    """Split a command line (without program name) at ``--ros-args``: (own options, ROS arguments).
+
+    For the nodes with an argparse front (recorder, replay): their options go to argparse,
+    ``--ros-args ...`` (with the ``--ros-args`` itself) to :func:`run_node`.
+    """
+    argv = list(args)
+    if "--ros-args" in argv:
+        i = argv.index("--ros-args")
+        return argv[:i], argv[i:]
+    return argv, []
 
 
 def run_node(

@@ -20,6 +20,8 @@ same name (``--ros-args -p name:=value`` works too).
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import functools
 import importlib
 import os
 import re
@@ -29,22 +31,21 @@ import sys
 import threading
 import time
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
 import rclpy
-from rclpy.exceptions import ParameterException
 from rclpy.guard_condition import GuardCondition
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
 from .bag import BagError, BagWriteError, BagWriter, UnknownMessageTypeError, message_definition, recover_bag
-from .node_runtime import freeze_startup_objects
+from .node_params import ParameterError, config_help, declare_config, param, parameter_overrides
+from .node_runtime import run_node, split_ros_args
 
 __all__ = ["RecorderConfig", "RecorderNode", "main", "to_bag_qos"]
 
@@ -55,59 +56,44 @@ _GATHER_PERIOD = 0.002  # [s] pause of the take thread after it took messages
 
 @dataclass(frozen=True)
 class RecorderConfig:
-    """Validated parameters of the recorder (see the parameter descriptions for units)."""
+    """The recorder's ROS parameters (``--ros-args -p name:=value``; the command-line options set them too)."""
 
-    output: str
-    topics: tuple[str, ...]
-    exclude: str
-    include_hidden: bool
-    compression: str
-    chunk_size: int  # [bytes]
-    flush_period: float  # [s]
-    discovery_period: float  # [s]
-    queue_depth: int
-    metadata: tuple[tuple[str, str], ...]
-    status_period: float  # [s], 0: never
+    output: str = param("", "bag directory to create (must not exist); '' = asoc_ugv_<UTC time>")
+    topics: tuple[str, ...] = param((), "topics to record (absolute names); empty = all")
+    exclude: str = param("", "regular expression of topics not to record")
+    include_hidden: bool = param(False, "also record hidden topics (a name part starting with _)")
+    compression: str = param("zstd", "MCAP chunk compression", choices=_COMPRESSIONS)
+    chunk_size: int = param(256 * 1024, "chunk size (uncompressed)", unit="bytes", lo=1024, hi=64 * 2**20)
+    flush_period: float = param(0.5, "period of writing out the chunk in progress (bounds SIGKILL loss)", unit="s",
+                                lo=0.01, hi=60.0)
+    discovery_period: float = param(0.5, "period of polling the ROS graph for new topics", unit="s", lo=0.05, hi=60.0)
+    queue_depth: int = param(1000, "subscription queue depth", unit="messages", lo=1, hi=100_000)
+    metadata: tuple[str, ...] = param((), "KEY=VALUE pairs stored in the bag's custom_data")
+    status_period: float = param(5.0, "period of the progress log line; 0 = never", unit="s", lo=0.0, hi=3600.0)
 
     def __post_init__(self) -> None:
-        def bad(name: str, why: str) -> None:
-            msg = f"parameter {name!r}: {why}"
-            raise ValueError(msg)
-
-        if self.compression not in _COMPRESSIONS:
-            bad("compression", f"must be one of {_COMPRESSIONS}, got {self.compression!r}")
-        if not 1024 <= self.chunk_size <= 64 * 2**20:  # noqa: PLR2004
-            bad("chunk_size", f"must be in [1024, 67108864] bytes, got {self.chunk_size}")
-        if not 0.01 <= self.flush_period <= 60.0:  # noqa: PLR2004
-            bad("flush_period", f"must be in [0.01, 60] s, got {self.flush_period}")
-        if not 0.05 <= self.discovery_period <= 60.0:  # noqa: PLR2004
-            bad("discovery_period", f"must be in [0.05, 60] s, got {self.discovery_period}")
-        if not 1 <= self.queue_depth <= 100_000:  # noqa: PLR2004
-            bad("queue_depth", f"must be in [1, 100000], got {self.queue_depth}")
-        if self.status_period < 0:
-            bad("status_period", f"must be >= 0 s, got {self.status_period}")
         for t in self.topics:
             if not t.startswith("/"):
-                bad("topics", f"topic names must be absolute (start with '/'), got {t!r}")
+                raise ParameterError(f"topics: topic names must be absolute (start with '/'), got {t!r}")
         try:
             re.compile(self.exclude)
         except re.error as exc:
-            bad("exclude", f"not a regular expression: {exc}")
+            raise ParameterError(f"exclude: not a regular expression: {exc}") from None
+        self.custom_data()  # KEY=VALUE entries
 
-
-def _parse_meta(items: list[str]) -> tuple[tuple[str, str], ...]:
-    out = []
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            msg = f"parameter 'metadata': entries are KEY=VALUE, got {item!r}"
-            raise ValueError(msg)
-        out.append((key, value))
-    return tuple(out)
+    def custom_data(self) -> dict[str, str]:
+        """Return the ``metadata`` entries as a mapping (a later KEY wins)."""
+        out = {}
+        for item in self.metadata:
+            key, sep, value = item.partition("=")
+            if not sep or not key:
+                raise ParameterError(f"metadata: entries are KEY=VALUE, got {item!r}")
+            out[key] = value
+        return out
 
 
 def _default_output() -> str:
-    return "asoc_ugv_" + datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+    return "asoc_ugv_" + datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
 
 
 def _import_message_class(msgtype: str) -> Any:
@@ -120,7 +106,7 @@ def _hidden(topic: str) -> bool:
 
 
 def to_bag_qos(q: QoSProfile) -> Qos:
-    """rclpy QoS profile (as the ROS graph reports it) -> rosbags ``Qos`` (as the bag stores it)."""
+    """Rclpy QoS profile (as the ROS graph reports it) -> rosbags ``Qos`` (as the bag stores it)."""
 
     def t(d: Any) -> QosTime:
         return QosTime(*divmod(int(d.nanoseconds), 1_000_000_000))
@@ -147,10 +133,12 @@ def to_bag_qos(q: QoSProfile) -> Qos:
 class RecorderNode(Node):
     """Records topics raw into a :class:`~asoc_ugv_sim.bag.BagWriter`."""
 
-    def __init__(self, overrides: list[Parameter] | None = None) -> None:
-        super().__init__("recorder", parameter_overrides=overrides or [])
-        self.config = self._read_parameters()
-        cfg = self.config
+    def __init__(self, overrides: list[Parameter] | None = None, **kwargs: Any) -> None:
+        super().__init__("recorder", parameter_overrides=overrides or [], **kwargs)
+        cfg = declare_config(self, RecorderConfig)
+        if not cfg.output:
+            cfg = dataclasses.replace(cfg, output=_default_output())
+        self.config = cfg
         self.started_ns = time.time_ns()
         custom = {
             "asoc_ugv.recorder.started_ns": str(self.started_ns),
@@ -165,7 +153,7 @@ class RecorderNode(Node):
             "asoc_ugv.ros_distro": os.environ.get("ROS_DISTRO", "jazzy"),
             "asoc_ugv.rmw_implementation": os.environ.get("RMW_IMPLEMENTATION", ""),
             "asoc_ugv.ros_domain_id": os.environ.get("ROS_DOMAIN_ID", "0"),
-            **dict(cfg.metadata),
+            **cfg.custom_data(),
         }
         self.writer = BagWriter(
             cfg.output,
@@ -191,43 +179,6 @@ class RecorderNode(Node):
         self.get_logger().info(
             f"recording to {self.writer.path} ({cfg.compression}, flush every {cfg.flush_period} s); "
             f"topics: {', '.join(cfg.topics) or 'all'}",
-        )
-
-    def _read_parameters(self) -> RecorderConfig:
-        try:
-            return self._declare_and_validate()
-        except (ParameterException, ValueError) as exc:
-            raise SystemExit(f"recorder: {exc}") from None
-
-    def _declare_and_validate(self) -> RecorderConfig:
-        desc, frange, irange = read_only_descriptor, float_range, int_range
-        p = self.declare_parameter
-        string_array = Parameter.Type.STRING_ARRAY
-        values = {
-            "output": p("output", "", desc("bag directory to create (must not exist); '' = asoc_ugv_<UTC time>")).value,
-            "topics": p("topics", string_array, desc("topics to record (absolute names); empty = all")).value,
-            "exclude": p("exclude", "", desc("regular expression of topics not to record")).value,
-            "include_hidden": p("include_hidden", False, desc("also record hidden topics (a name part starting with _)")).value,
-            "compression": p("compression", "zstd", desc("MCAP chunk compression: none, lz4 or zstd")).value,
-            "chunk_size": p("chunk_size", 256 * 1024, desc("chunk size [bytes] (uncompressed)", integer_range=irange(1024, 64 * 2**20))).value,
-            "flush_period": p("flush_period", 0.5, desc("period [s] of writing out the chunk in progress (bounds SIGKILL loss)", floating_point_range=frange(0.01, 60.0))).value,
-            "discovery_period": p("discovery_period", 0.5, desc("period [s] of polling the ROS graph for new topics", floating_point_range=frange(0.05, 60.0))).value,
-            "queue_depth": p("queue_depth", 1000, desc("subscription queue depth [messages]", integer_range=irange(1, 100_000))).value,
-            "metadata": p("metadata", string_array, desc("KEY=VALUE pairs stored in the bag's custom_data")).value,
-            "status_period": p("status_period", 5.0, desc("period [s] of the progress log line; 0 = never", floating_point_range=frange(0.0, 3600.0))).value,
-        }
-        return RecorderConfig(
-            output=values["output"] or _default_output(),
-            topics=tuple(values["topics"] or ()),
-            exclude=values["exclude"],
-            include_hidden=bool(values["include_hidden"]),
-            compression=values["compression"],
-            chunk_size=int(values["chunk_size"]),
-            flush_period=float(values["flush_period"]),
-            discovery_period=float(values["discovery_period"]),
-            queue_depth=int(values["queue_depth"]),
-            metadata=_parse_meta(list(values["metadata"] or ())),
-            status_period=float(values["status_period"]),
         )
 
     # -- discovery
@@ -298,10 +249,10 @@ class RecorderNode(Node):
             self._fail(exc)
 
     def _fail(self, exc: BagWriteError) -> None:
-        """The bag cannot be written (disk full, file too large): stop recording, exit 1.
+        """Stop recording, exit 1: the bag cannot be written (disk full, file too large).
 
         Called from the executor or the take thread. Shutting the context down ends the
-        spin; ``main`` then closes what can be closed and reports the error.
+        spin; :meth:`on_shutdown` then closes what can be closed and reports the error.
         """
         if self.write_error is not None:
             return
@@ -319,6 +270,21 @@ class RecorderNode(Node):
             f"{self._received} messages on {len(self._subs)} topics ({rate:.0f} msg/s, "
             f"{self.writer.bytes_written / 1e6:.1f} MB)",
         )
+
+    def on_shutdown(self) -> None:
+        """Close the bag once the spin ended (:func:`~asoc_ugv_sim.node_runtime.run_node` calls it).
+
+        Raises
+        ------
+        BagWriteError
+            The bag could not be written (while recording or now); ``main`` exits with code 1.
+        """
+        try:
+            self.close()
+        except BagWriteError as exc:
+            self.write_error = self.write_error or exc
+        if self.write_error is not None:
+            raise self.write_error
 
     def close(self) -> None:
         """Close the bag (summary, footer, metadata.yaml); safe to call twice."""
@@ -454,25 +420,35 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="recorder",
         description="Record ROS topics to a rosbag2 bag (metadata.yaml v9 + MCAP), raw, with their QoS.",
-        epilog="ROS arguments (--ros-args ...) are passed to the node. See docs/bags.md.",
+        epilog="ROS arguments (--ros-args ...) are passed to the node. See docs/bags.md.\n\n"
+        f"parameters (the options set them; --ros-args -p name:=value too):\n{config_help(RecorderConfig)}",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
+    d = RecorderConfig()  # the defaults, shown in the help
     p.add_argument("topics", nargs="*", help="topics to record (default: all, including ones that appear later)")
-    p.add_argument("-o", "--output", help="bag directory to create; refused if it exists (default: asoc_ugv_<UTC time>)")
-    p.add_argument("--compression", choices=_COMPRESSIONS, help="MCAP chunk compression (default: zstd)")
-    p.add_argument("--chunk-size", type=int, help="chunk size [bytes] (default: 262144)")
-    p.add_argument("--flush-period", type=float, help="write out the chunk in progress every this many s (default: 0.5)")
-    p.add_argument("--discovery-period", type=float, help="poll the ROS graph for new topics every this many s (default: 0.5)")
+    p.add_argument("-o", "--output",
+                   help="bag directory to create; refused if it exists (default: asoc_ugv_<UTC time>)")
+    p.add_argument("--compression", choices=_COMPRESSIONS, help=f"MCAP chunk compression (default: {d.compression})")
+    p.add_argument("--chunk-size", type=int, help=f"chunk size [bytes] (default: {d.chunk_size})")
+    p.add_argument("--flush-period", type=float,
+                   help=f"write out the chunk in progress every this many s (default: {d.flush_period:g})")
+    p.add_argument("--discovery-period", type=float,
+                   help=f"poll the ROS graph for new topics every this many s (default: {d.discovery_period:g})")
     p.add_argument("--exclude", help="regular expression of topics not to record")
     p.add_argument("--include-hidden", action="store_true", default=None, help="also record hidden topics")
-    p.add_argument("--queue-depth", type=int, help="subscription queue depth (default: 1000)")
-    p.add_argument("--meta", action="append", metavar="KEY=VALUE", help="store KEY=VALUE in the bag's metadata (repeatable)")
-    p.add_argument("--status-period", type=float, help="progress log period [s], 0 = never (default: 5)")
-    p.add_argument("--recover", metavar="BAG", type=Path, help="do not record: rewrite a bag left by a killed recorder as a complete bag")
+    p.add_argument("--queue-depth", type=int, help=f"subscription queue depth (default: {d.queue_depth})")
+    p.add_argument("--meta", action="append", metavar="KEY=VALUE",
+                   help="store KEY=VALUE in the bag's metadata (repeatable)")
+    p.add_argument("--status-period", type=float,
+                   help=f"progress log period [s], 0 = never (default: {d.status_period:g})")
+    p.add_argument("--recover", metavar="BAG", type=Path,
+                   help="do not record: rewrite a bag left by a killed recorder as a complete bag")
     return p
 
 
 def _overrides(args: argparse.Namespace) -> list[Parameter]:
-    given = {
+    """Turn the command-line options into parameter overrides (an option not given leaves its parameter alone)."""
+    return parameter_overrides({
         "output": args.output,
         "topics": args.topics or None,
         "compression": args.compression,
@@ -484,16 +460,7 @@ def _overrides(args: argparse.Namespace) -> list[Parameter]:
         "queue_depth": args.queue_depth,
         "metadata": args.meta,
         "status_period": args.status_period,
-    }
-    out = []
-    for name, value in given.items():
-        if value is None:
-            continue
-        if name in ("topics", "metadata"):
-            out.append(Parameter(name, Parameter.Type.STRING_ARRAY, list(value)))
-        else:
-            out.append(Parameter(name, value=value))
-    return out
+    })
 
 
 def _recover(path: Path) -> int:
@@ -508,54 +475,34 @@ def _recover(path: Path) -> int:
     print(f"{path}: recovered {report.message_count} messages ({report.reason})")
     for topic, n in report.topics.items():
         print(f"  {topic}: {n}")
-    tail = f"dropped {report.dropped_bytes} bytes of an incomplete last record" if report.dropped_bytes else "no incomplete record at the end"
+    if report.dropped_bytes:
+        tail = f"dropped {report.dropped_bytes} bytes of an incomplete last record"
+    else:
+        tail = "no incomplete record at the end"
     print(f"  {tail}; original kept as {report.backup}")
     return 0
 
 
 def main(args: list[str] | None = None) -> int:
-    argv = list(sys.argv[1:] if args is None else args)
-    ros_args: list[str] = []
-    if "--ros-args" in argv:
-        i = argv.index("--ros-args")
-        argv, ros_args = argv[:i], argv[i:]
-    opts = _parser().parse_args(argv)
+    """Entry point (``args`` as ``sys.argv[1:]``: the options, then any ``--ros-args ...``).
+
+    Exit codes: 0 the bag closed cleanly (SIGINT, SIGTERM); 1 a bag error (the output
+    exists already or cannot be written, a failed write while recording); 2 a bad
+    option or parameter.
+    """
+    argv, ros_args = split_ros_args(sys.argv[1:] if args is None else args)
+    parser = _parser()
+    opts = parser.parse_args(argv)
     if opts.recover is not None:
         return _recover(opts.recover)
-
     # With a file size limit (RLIMIT_FSIZE) the kernel would kill the process with SIGXFSZ;
     # ignored, the write fails with EFBIG and the recorder closes what it can and says why.
     signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-    rclpy.init(args=["recorder", *ros_args])
-    node = None
-    code = 0
-    try:
-        try:
-            node = RecorderNode(_overrides(opts))
-        except BagError as exc:
-            print(f"recorder: {exc}", file=sys.stderr)
-            return 1
-        except SystemExit as exc:
-            print(exc, file=sys.stderr)
-            return 2
-        freeze_startup_objects()  # no full-collection stalls over the start-up objects
-        # rclpy's handlers (SIGINT and SIGTERM) shut the context down: spin ends, the bag closes.
-        try:
-            rclpy.spin(node)
-        except (KeyboardInterrupt, ExternalShutdownException):
-            pass
-    finally:
-        if node is not None:
-            try:
-                node.close()
-            except BagWriteError as exc:
-                node.write_error = node.write_error or exc
-            if node.write_error is not None:
-                print(f"recorder: {node.write_error}", file=sys.stderr, flush=True)
-                code = 1
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    factory = functools.partial(RecorderNode, _overrides(opts))
+    # The single-threaded executor: the messages go through the take thread, not the executor,
+    # and rclpy's EventsExecutor would see the subscriptions the recorder hides from it.
+    return run_node("recorder", parser.format_help(), factory, ["recorder", *ros_args], errors={BagError: 1},
+                    executor="single")
 
 
 if __name__ == "__main__":

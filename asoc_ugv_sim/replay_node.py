@@ -21,18 +21,16 @@ recorded in the bag is then not replayed. Options map to the node's ROS paramete
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import functools
 import importlib
 import sys
 import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
-import rclpy
 from rclpy.duration import Duration
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -40,67 +38,50 @@ from rclpy.task import Future
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosReliability
 from rosgraph_msgs.msg import Clock
 
-from .ros_params import float_range, read_only_descriptor
 from .bag import BagEmptyError, BagError, BagMessage, BagReader
+from .interface import CLOCK_TOPIC
+from .node_params import ParameterError, config_help, declare_config, param, parameter_overrides
+from .node_runtime import run_node, split_ros_args
 
 __all__ = ["ReplayConfig", "ReplayNode", "main", "replay_qos"]
 
-_CLOCK = "/clock"
 
 
 @dataclass(frozen=True)
 class ReplayConfig:
-    """Validated parameters of the replay (see the parameter descriptions for units)."""
+    """The replay's ROS parameters (``--ros-args -p name:=value``; the command-line options set them too)."""
 
-    bag: str
-    rate: float  # [-], bag seconds per wall second
-    start_offset: float  # [s] after the bag's first message
-    loop: bool
-    topics: tuple[str, ...]
-    remap: tuple[tuple[str, str], ...]
-    clock_rate: float  # [Hz], 0: no /clock
-    tick_period: float  # [s]
-    wait_for_subscribers: bool
-    wait_timeout: float  # [s]
-    delay: float  # [s]
+    bag: str = param("", "bag directory or .mcap file to replay")
+    rate: float = param(1.0, "rate factor: bag seconds per wall second", unit="-", lo=0.01, hi=100.0)
+    start_offset: float = param(0.0, "start this many s after the bag's first message", unit="s", lo=0.0)
+    loop: bool = param(False, "start over at the end, forever")
+    topics: tuple[str, ...] = param((), "topics to replay; empty = all")
+    remap: tuple[str, ...] = param((), "/from:=/to topic renames")
+    clock_rate: float = param(100.0, "rate of /clock with the bag time; 0 = no /clock", unit="Hz", lo=0.0, hi=1000.0)
+    tick_period: float = param(0.001, "period of the publishing timer (timing resolution)", unit="s",
+                               lo=0.0002, hi=0.1)
+    wait_for_subscribers: bool = param(False, "start only when every topic has a subscriber (or wait_timeout passes)")
+    wait_timeout: float = param(10.0, "longest wait for subscribers", unit="s", gt=0.0)
+    delay: float = param(0.0, "wait before the first message (after any wait for subscribers)", unit="s", lo=0.0)
 
     def __post_init__(self) -> None:
-        def bad(name: str, why: str) -> None:
-            msg = f"parameter {name!r}: {why}"
-            raise ValueError(msg)
-
         if not self.bag:
-            bad("bag", "a bag path is required")
-        if not 0.01 <= self.rate <= 100.0:  # noqa: PLR2004
-            bad("rate", f"must be in [0.01, 100], got {self.rate}")
-        if self.start_offset < 0:
-            bad("start_offset", f"must be >= 0 s, got {self.start_offset}")
-        if not 0 <= self.clock_rate <= 1000.0:  # noqa: PLR2004
-            bad("clock_rate", f"must be in [0, 1000] Hz, got {self.clock_rate}")
-        if not 0.0002 <= self.tick_period <= 0.1:  # noqa: PLR2004
-            bad("tick_period", f"must be in [0.0002, 0.1] s, got {self.tick_period}")
-        if self.wait_timeout <= 0:
-            bad("wait_timeout", f"must be > 0 s, got {self.wait_timeout}")
-        if self.delay < 0:
-            bad("delay", f"must be >= 0 s, got {self.delay}")
-        for a, b in self.remap:
-            if not a.startswith("/") or not b.startswith("/"):
-                bad("remap", f"entries are /from:=/to with absolute names, got {a}:={b}")
+            raise ParameterError("bag: a bag path is required")
+        self.renames()  # /from:=/to entries
 
-
-def _parse_remap(items: Sequence[str]) -> tuple[tuple[str, str], ...]:
-    out = []
-    for item in items:
-        a, sep, b = item.partition(":=")
-        if not sep or not a or not b:
-            msg = f"parameter 'remap': entries are /from:=/to, got {item!r}"
-            raise ValueError(msg)
-        out.append((a, b))
-    return tuple(out)
+    def renames(self) -> dict[str, str]:
+        """Return the ``remap`` entries as a mapping: recorded topic -> published topic."""
+        out = {}
+        for item in self.remap:
+            a, sep, b = item.partition(":=")
+            if not sep or not a.startswith("/") or not b.startswith("/"):
+                raise ParameterError(f"remap: entries are /from:=/to with absolute names, got {item!r}")
+            out[a] = b
+        return out
 
 
 def replay_qos(profiles: Sequence[Qos]) -> QoSProfile:
-    """Publisher QoS for a topic from the offered profiles stored in the bag.
+    """Choose the publisher QoS of a topic from the offered profiles stored in the bag.
 
     Reliable if every recorded publisher was (or none was recorded), transient local if every
     one was; keep-last with the largest known depth (the graph often reports depth 0 =
@@ -126,33 +107,26 @@ def _import_message_class(msgtype: str) -> Any:
 class ReplayNode(Node):
     """Publishes the messages of a bag in time, and the bag's clock."""
 
-    def __init__(self, overrides: list[Parameter] | None = None) -> None:
-        super().__init__("replay", parameter_overrides=overrides or [])
-        self.config = self._read_parameters()
-        cfg = self.config
+    def __init__(self, overrides: list[Parameter] | None = None, **kwargs: Any) -> None:
+        super().__init__("replay", parameter_overrides=overrides or [], **kwargs)
+        self.config = cfg = declare_config(self, ReplayConfig)
         if self.get_parameter("use_sim_time").value:
-            raise SystemExit("replay: use_sim_time must be false (the replay is the clock source)")
-        self.done: Future = Future()
+            raise ParameterError("use_sim_time: must be false (the replay is the clock source)")
+        self.done: Future = Future()  # the end of the bag: run_node ends the run
         self.reader = BagReader(cfg.bag)
         self.reader.open()  # named BagErrors for missing, empty, truncated, non-MCAP bags
-        topics = list(cfg.topics) or list(self.reader.topics)
-        missing = [t for t in topics if t not in self.reader.topics]
-        if missing:
-            raise SystemExit(f"replay: topics not in {cfg.bag}: {', '.join(missing)} (bag has: {', '.join(self.reader.topics)})")
-        if cfg.clock_rate > 0 and _CLOCK in topics:
-            topics.remove(_CLOCK)
-            self.get_logger().warning("the bag's own /clock is not replayed: the replay publishes /clock from bag time")
-        remap = dict(cfg.remap)
-        self.topics = topics
-        self.publishers_by_topic: dict[str, Any] = {}
-        for topic in topics:
-            info = self.reader.topics[topic]
-            try:
-                msg_class = _import_message_class(info.msgtype)
-            except (ImportError, AttributeError, ValueError) as exc:
-                raise SystemExit(f"replay: cannot publish {topic}: type {info.msgtype} unavailable ({exc})") from None
-            self.publishers_by_topic[topic] = self.create_publisher(msg_class, remap.get(topic, topic), replay_qos(info.qos))
-        self.clock_pub = self.create_publisher(Clock, _CLOCK, 10) if cfg.clock_rate > 0 else None
+        try:
+            self.topics = self._select_topics()
+            self.publishers_by_topic = self._make_publishers()
+            n = sum(self.reader.topics[t].message_count for t in self.topics)
+            if n == 0:
+                on = f" on {', '.join(self.topics)}" if self.topics else ""
+                raise BagEmptyError(f"{cfg.bag}: no messages to replay{on}")
+        except (ParameterError, BagError):
+            self.reader.close()
+            raise
+        self.clock_pub = self.create_publisher(Clock, CLOCK_TOPIC, 10) if cfg.clock_rate > 0 else None
+        topics = self.topics
         self.first_ns = self.reader.start_ns + round(cfg.start_offset * 1e9)
         self.count = 0
         self.loops = 0
@@ -165,63 +139,55 @@ class ReplayNode(Node):
         self._finishing = False
         self._tick = self.create_timer(cfg.tick_period, self._on_tick)
         self._clock_timer = self.create_timer(1.0 / cfg.clock_rate, self._publish_clock) if self.clock_pub else None
-        n = sum(self.reader.topics[t].message_count for t in topics)
-        if n == 0:
-            msg = f"{cfg.bag}: no messages to replay" + (f" on {', '.join(topics)}" if topics else "")
-            raise BagEmptyError(msg)
         self.get_logger().info(
             f"replaying {n} messages on {len(topics)} topics from {cfg.bag} "
             f"({self.reader.duration_s:.2f} s, rate {cfg.rate:g}, start +{cfg.start_offset:g} s"
             f"{', loop' if cfg.loop else ''})",
         )
 
-    def _read_parameters(self) -> ReplayConfig:
-        try:
-            return self._declare_and_validate()
-        except (ParameterException, ValueError) as exc:
-            raise SystemExit(f"replay: {exc}") from None
+    def _select_topics(self) -> list[str]:
+        """List the topics to publish: those asked for (all in the bag by default), without the bag's /clock."""
+        cfg = self.config
+        topics = list(cfg.topics) or list(self.reader.topics)
+        missing = [t for t in topics if t not in self.reader.topics]
+        if missing:
+            raise ParameterError(
+                f"topics: not in {cfg.bag}: {', '.join(missing)} (bag has: {', '.join(self.reader.topics)})"
+            )
+        if cfg.clock_rate > 0 and CLOCK_TOPIC in topics:
+            topics.remove(CLOCK_TOPIC)
+            self.get_logger().warning("the bag's own /clock is not replayed: the replay publishes /clock from bag time")
+        return topics
 
-    def _declare_and_validate(self) -> ReplayConfig:
-        desc, frange = read_only_descriptor, float_range
-        p = self.declare_parameter
-        arr = Parameter.Type.STRING_ARRAY
-        v = {
-            "bag": p("bag", "", desc("bag directory or .mcap file to replay")).value,
-            "rate": p("rate", 1.0, desc("rate factor [-]: bag seconds per wall second", floating_point_range=frange(0.01, 100.0))).value,
-            "start_offset": p("start_offset", 0.0, desc("start this many s [s] after the bag's first message")).value,
-            "loop": p("loop", False, desc("start over at the end, forever")).value,
-            "topics": p("topics", arr, desc("topics to replay; empty = all")).value,
-            "remap": p("remap", arr, desc("/from:=/to topic renames")).value,
-            "clock_rate": p("clock_rate", 100.0, desc("rate [Hz] of /clock with the bag time; 0 = no /clock", floating_point_range=frange(0.0, 1000.0))).value,
-            "tick_period": p("tick_period", 0.001, desc("period [s] of the publishing timer (timing resolution)", floating_point_range=frange(0.0002, 0.1))).value,
-            "wait_for_subscribers": p("wait_for_subscribers", False, desc("start only when every topic has a subscriber (or wait_timeout passes)")).value,
-            "wait_timeout": p("wait_timeout", 10.0, desc("longest wait [s] for subscribers")).value,
-            "delay": p("delay", 0.0, desc("wait [s] before the first message (after any wait for subscribers)")).value,
-        }
-        return ReplayConfig(
-            bag=v["bag"],
-            rate=float(v["rate"]),
-            start_offset=float(v["start_offset"]),
-            loop=bool(v["loop"]),
-            topics=tuple(v["topics"] or ()),
-            remap=_parse_remap(v["remap"] or ()),
-            clock_rate=float(v["clock_rate"]),
-            tick_period=float(v["tick_period"]),
-            wait_for_subscribers=bool(v["wait_for_subscribers"]),
-            wait_timeout=float(v["wait_timeout"]),
-            delay=float(v["delay"]),
-        )
+    def _make_publishers(self) -> dict[str, Any]:
+        """Create one publisher per topic, on its new name, with the QoS its recorded publishers offered."""
+        renames = self.config.renames()
+        out = {}
+        for topic in self.topics:
+            info = self.reader.topics[topic]
+            try:
+                msg_class = _import_message_class(info.msgtype)
+            except (ImportError, AttributeError, ValueError) as exc:
+                msg = f"topics: cannot publish {topic}: type {info.msgtype} unavailable ({exc})"
+                raise ParameterError(msg) from None
+            out[topic] = self.create_publisher(msg_class, renames.get(topic, topic), replay_qos(info.qos))
+        return out
+
+    def on_shutdown(self) -> None:
+        """Close the bag once the spin ended (:func:`~asoc_ugv_sim.node_runtime.run_node` calls it)."""
+        self.reader.close()
 
     # -- time
 
     def bag_time_ns(self) -> int:
-        """Current bag time [ns] (the first message's time before the start)."""
+        """Return the current bag time [ns] (the first message's time before the start)."""
         if not self._started:
             return self.first_ns
         return self.first_ns + round((time.monotonic_ns() - self._wall0_ns) * self.config.rate)
 
     def _publish_clock(self) -> None:
-        assert self.clock_pub is not None
+        if self.clock_pub is None:  # pragma: no cover - the clock timer exists only with the publisher
+            return
         msg = Clock()
         msg.clock.sec, msg.clock.nanosec = divmod(self.bag_time_ns(), 1_000_000_000)
         self.clock_pub.publish(msg)
@@ -281,63 +247,47 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="replay",
         description="Republish a bag's messages with their recorded timing and QoS, and /clock from bag time.",
-        epilog="ROS arguments (--ros-args ...) are passed to the node. See docs/bags.md.",
+        epilog="ROS arguments (--ros-args ...) are passed to the node. See docs/bags.md.\n\n"
+        f"parameters (the options set them; --ros-args -p name:=value too):\n{config_help(ReplayConfig)}",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
+    d = {f.name: f.default for f in dataclasses.fields(ReplayConfig)}  # the defaults, shown in the help
     p.add_argument("bag", nargs="?", help="bag directory (or .mcap file)")
-    p.add_argument("--rate", type=float, help="rate factor: bag seconds per wall second (default: 1)")
-    p.add_argument("--start", dest="start_offset", type=float, help="start this many s after the bag's first message (default: 0)")
+    p.add_argument("--rate", type=float, help=f"rate factor: bag seconds per wall second (default: {d['rate']:g})")
+    p.add_argument("--start", dest="start_offset", type=float,
+                   help=f"start this many s after the bag's first message (default: {d['start_offset']:g})")
     p.add_argument("--loop", action="store_true", default=None, help="start over at the end")
     p.add_argument("--topics", nargs="+", help="replay only these topics")
     p.add_argument("--remap", nargs="+", metavar="FROM:=TO", help="publish topic FROM on TO")
-    p.add_argument("--clock-rate", type=float, help="/clock rate [Hz], 0 = none (default: 100)")
-    p.add_argument("--tick-period", type=float, help="publishing timer period [s] (default: 0.001)")
-    p.add_argument("--wait-for-subscribers", action="store_true", default=None, help="start when every topic has a subscriber")
-    p.add_argument("--wait-timeout", type=float, help="longest wait for subscribers [s] (default: 10)")
-    p.add_argument("--delay", type=float, help="wait this many s before the first message (default: 0)")
+    p.add_argument("--clock-rate", type=float, help=f"/clock rate [Hz], 0 = none (default: {d['clock_rate']:g})")
+    p.add_argument("--tick-period", type=float, help=f"publishing timer period [s] (default: {d['tick_period']:g})")
+    p.add_argument("--wait-for-subscribers", action="store_true", default=None,
+                   help="start when every topic has a subscriber")
+    p.add_argument("--wait-timeout", type=float,
+                   help=f"longest wait for subscribers [s] (default: {d['wait_timeout']:g})")
+    p.add_argument("--delay", type=float, help=f"wait this many s before the first message (default: {d['delay']:g})")
     return p
 
 
 def _overrides(args: argparse.Namespace) -> list[Parameter]:
-    given = {k: getattr(args, k) for k in ("bag", "rate", "start_offset", "loop", "clock_rate", "tick_period", "wait_for_subscribers", "wait_timeout", "delay")}
-    out = [Parameter(k, value=v) for k, v in given.items() if v is not None]
-    for name in ("topics", "remap"):
-        value = getattr(args, name)
-        if value is not None:
-            out.append(Parameter(name, Parameter.Type.STRING_ARRAY, list(value)))
-    return out
+    """Turn the command-line options into parameter overrides (an option not given leaves its parameter alone)."""
+    names = ("bag", "rate", "start_offset", "loop", "topics", "remap", "clock_rate", "tick_period",
+             "wait_for_subscribers", "wait_timeout", "delay")
+    return parameter_overrides({name: getattr(args, name) for name in names})
 
 
 def main(args: list[str] | None = None) -> int:
-    argv = list(sys.argv[1:] if args is None else args)
-    ros_args: list[str] = []
-    if "--ros-args" in argv:
-        i = argv.index("--ros-args")
-        argv, ros_args = argv[:i], argv[i:]
-    opts = _parser().parse_args(argv)
-    if opts.bag is not None and not Path(opts.bag).exists():
-        print(f"replay: {opts.bag}: no such bag", file=sys.stderr)
-        return 1
-    rclpy.init(args=["replay", *ros_args])
-    node = None
-    try:
-        try:
-            node = ReplayNode(_overrides(opts))
-        except BagError as exc:
-            print(f"replay: {exc}", file=sys.stderr)
-            return 1
-        except SystemExit as exc:
-            print(exc, file=sys.stderr)
-            return 2
-        try:
-            rclpy.spin_until_future_complete(node, node.done)
-        except (KeyboardInterrupt, ExternalShutdownException):
-            pass
-    finally:
-        if node is not None:
-            node.reader.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    """Entry point (``args`` as ``sys.argv[1:]``: the options, then any ``--ros-args ...``).
+
+    Exit codes: 0 the bag was replayed (or SIGINT, SIGTERM); 1 the bag cannot be read (missing,
+    empty, truncated, not MCAP); 2 a bad option or parameter (a topic not in the bag too).
+    """
+    argv, ros_args = split_ros_args(sys.argv[1:] if args is None else args)
+    parser = _parser()
+    factory = functools.partial(ReplayNode, _overrides(parser.parse_args(argv)))
+    # The single-threaded executor, as before: the tick timer's work is the publishing itself.
+    return run_node("replay", parser.format_help(), factory, ["replay", *ros_args], errors={BagError: 1},
+                    executor="single")
 
 
 if __name__ == "__main__":
