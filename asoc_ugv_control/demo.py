@@ -23,11 +23,14 @@ import time
 from datetime import datetime, timezone
 from pathlib import Path
 
+from asoc_ugv_sim import interface
+
 from .process_group import ProcessGroup, isolated_ros_env
 
 __all__ = ["main"]
 
 CONTROLLERS = ("inverse_dynamics", "kinematic")
+_RECORDED_FIRST = (interface.ODOM_TOPIC, interface.COMMAND_TOPIC)  # volatile: recorded before the path is sent
 
 
 def _default_config() -> Path:
@@ -92,8 +95,8 @@ class _StatusWatcher:
         self.status = ""
         self.sim_time = 0.0
         self.position = (0.0, 0.0)
-        self.node.create_subscription(String, "/controller/status", self._on_status, latched)
-        self.node.create_subscription(Odometry, "/odom", self._on_odom, 10)
+        self.node.create_subscription(String, interface.STATUS_TOPIC, self._on_status, latched)
+        self.node.create_subscription(Odometry, interface.ODOM_TOPIC, self._on_odom, 10)
         self.executor = rclpy.executors.SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
 
@@ -177,8 +180,8 @@ def _run_one(args: argparse.Namespace, controller: str, run_dir: Path, params: P
             # volatile topics, so that neither misses the start of the run.
             ready_by = time.monotonic() + args.timeout
             while not (
-                watcher.has_subscriber("/path", "controller")
-                and all(f"recording {t} " in group.get("recorder").log() for t in ("/odom", "/wheel_torque_controller/commands"))
+                watcher.has_subscriber(interface.PATH_TOPIC, "controller")
+                and all(f"recording {t} " in group.get("recorder").log() for t in _RECORDED_FIRST)
             ):
                 watcher.spin(0.1)
                 _check_alive(group)

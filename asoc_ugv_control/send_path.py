@@ -38,6 +38,7 @@ from pathlib import Path as FilePath
 import numpy as np
 import yaml
 
+from asoc_ugv_sim import interface
 from asoc_ugv_sim.conversions import poses_to_path
 from asoc_ugv_sim.node_runtime import wants_help
 
@@ -148,8 +149,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--yaw-rate", type=float, default=1.0, help="timed path: turn rate on the spot [rad/s] (default 1)")
     p.add_argument("--x", type=float, default=0.0, help="shift the path by this in X [m]")
     p.add_argument("--y", type=float, default=0.0, help="shift the path by this in Y [m]")
-    p.add_argument("--frame", default="odom", help="frame id of the path and of every pose (default: odom)")
-    p.add_argument("--topic", default="path", help="topic (default: path)")
+    p.add_argument("--frame", default=interface.ODOM_FRAME,
+                   help=f"frame id of the path and of every pose (default: {interface.ODOM_FRAME})")
+    p.add_argument("--topic", default=interface.PATH, help=f"topic (default: {interface.PATH})")
     p.add_argument("--wait", type=float, default=10.0, help="wait this long for a subscriber [s] (default 10; 0: none)")
     p.add_argument("--wait-for", default="controller", metavar="NODE",
                    help="wait for a subscriber of this node name (default: controller; '' for any subscriber)")

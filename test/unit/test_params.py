@@ -1,8 +1,10 @@
-"""Vehicle parameters: every validation rule, the config file, and the YAML round trip.
+"""Vehicle parameters: every validation rule, the config file, and the YAML round trip; the nodes' parameter system.
 
 Each bad value must raise :class:`ParameterError` (a ``ValueError``) whose message
 names the parameter (``vehicle.<name>``) and the rule it breaks, so that a user who
-mistypes one line of ``config/asoc_ugv.yaml`` is told which line and why.
+mistypes one line of ``config/asoc_ugv.yaml`` is told which line and why. The last
+part checks the same for the recorder's and the replay's parameters (declared with
+``param()`` fields), the params-file check and ``run_node``'s start-up errors.
 """
 
 from __future__ import annotations
@@ -422,3 +424,174 @@ def test_numpy_numbers_and_arrays_are_accepted_as_plain_floats() -> None:
     assert p.n_casters == 3
     with pytest.raises(ParameterError, match="chassis_mass"):
         dataclasses.replace(VehicleParams.table2(), chassis_mass=np.bool_(True))
+
+
+# -- the nodes' parameter system (declare_config, the params-file check, run_node's refusals) ------
+#
+# In-process rclpy on a context of each test's own; the nodes' rules (recorder, replay) are
+# checked where they are declared, without starting the nodes.
+
+
+@pytest.fixture
+def ros_context() -> Any:
+    import rclpy
+    from rclpy.context import Context
+
+    ctx = Context()
+    rclpy.init(context=ctx)
+    yield ctx
+    rclpy.try_shutdown(context=ctx)
+
+
+def _declared(ctx: Any, cls: type, overrides: dict[str, Any]) -> Any:
+    import rclpy
+
+    from asoc_ugv_sim.node_params import declare_config, parameter_overrides
+
+    node = rclpy.create_node("params_probe", context=ctx, parameter_overrides=parameter_overrides(overrides))
+    try:
+        return declare_config(node, cls)
+    finally:
+        node.destroy_node()
+
+
+def test_recorder_parameters_declared_and_checked(ros_context: Any) -> None:
+    from asoc_ugv_sim.recorder_node import RecorderConfig
+
+    cfg = _declared(ros_context, RecorderConfig, {})
+    assert cfg == RecorderConfig()  # the dataclass defaults are the parameter defaults
+    assert cfg.topics == ()  # an empty string array (declared by its type)
+    assert cfg.metadata == ()
+    cfg = _declared(ros_context, RecorderConfig, {
+        "topics": ["/odom", "/joint_states"], "metadata": ["a=1", "b=x=y"], "flush_period": 1, "compression": "lz4",
+    })
+    assert cfg.topics == ("/odom", "/joint_states")
+    assert cfg.custom_data() == {"a": "1", "b": "x=y"}
+    assert cfg.flush_period == 1.0
+    assert isinstance(cfg.flush_period, float)  # an integer is accepted
+    for overrides, message in [
+        ({"flush_period": 0.001}, r"^flush_period: must be >= 0.01, got 0.001"),
+        ({"chunk_size": 10}, r"^chunk_size: must be >= 1024, got 10"),
+        ({"chunk_size": 2**27}, r"^chunk_size: must be <= 67108864"),
+        ({"compression": "gzip"}, r"^compression: must be one of none, lz4, zstd"),
+        ({"topics": ["odom"]}, r"^topics: topic names must be absolute"),
+        ({"exclude": "("}, r"^exclude: not a regular expression"),
+        ({"metadata": ["novalue"]}, r"^metadata: entries are KEY=VALUE"),
+        ({"queue_depth": 0}, r"^queue_depth: must be >= 1"),
+    ]:
+        with pytest.raises(ParameterError, match=message):
+            _declared(ros_context, RecorderConfig, overrides)
+
+
+def test_replay_parameters_declared_and_checked(ros_context: Any) -> None:
+    from asoc_ugv_sim.replay_node import ReplayConfig
+
+    cfg = _declared(ros_context, ReplayConfig, {"bag": "run1", "remap": ["/odom:=/odom2"], "rate": 2})
+    assert (cfg.bag, cfg.rate, cfg.renames()) == ("run1", 2.0, {"/odom": "/odom2"})
+    for overrides, message in [
+        ({}, r"^bag: a bag path is required"),
+        ({"bag": "b", "rate": 0.0}, r"^rate: must be >= 0.01"),
+        ({"bag": "b", "wait_timeout": 0.0}, r"^wait_timeout: must be > 0"),
+        ({"bag": "b", "tick_period": 1.0}, r"^tick_period: must be <= 0.1"),
+        ({"bag": "b", "remap": ["/odom=/x"]}, r"^remap: entries are /from:=/to"),
+        ({"bag": "b", "remap": ["odom:=/x"]}, r"^remap: entries are /from:=/to with absolute names"),
+    ]:
+        with pytest.raises(ParameterError, match=message):
+            _declared(ros_context, ReplayConfig, overrides)
+
+
+def test_params_file_check_travels_with_the_nodes_context(tmp_path: Path) -> None:
+    # run_node reads the params files and builds the node on a NodeContext carrying them; the
+    # unknown-key check (at the end of declare_vehicle_params) reads them from there, so a node on
+    # any other context is not checked against a file it was not started with.
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.parameter import Parameter
+
+    from asoc_ugv_sim.node_params import NodeContext, declare_vehicle_params
+    from asoc_ugv_sim.node_runtime import params_file_sections
+
+    doc = yaml.safe_load(CONFIG.read_text())
+    doc.setdefault("probe", {}).setdefault("ros__parameters", {})["not_a_parameter"] = 1.0
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    sections = params_file_sections(["probe", "--ros-args", "--params-file", str(path)], "probe")
+    assert [s[:2] for s in sections] == [(str(path), "/**"), (str(path), "probe")]
+    vehicle = [Parameter(f"vehicle.{k}", value=v) for k, v in load_params_section(CONFIG)["vehicle"].items()]
+    for ctx, refused in ((NodeContext(sections), True), (Context(), False)):
+        rclpy.init(context=ctx)
+        node = rclpy.create_node("probe", context=ctx, parameter_overrides=vehicle)
+        try:
+            if refused:
+                with pytest.raises(ParameterError, match=r"^not_a_parameter: unknown parameter in params file"):
+                    declare_vehicle_params(node)
+            else:
+                assert declare_vehicle_params(node) == VehicleParams.table2()
+        finally:
+            node.destroy_node()
+            rclpy.try_shutdown(context=ctx)
+
+
+def test_run_node_refuses_bad_command_lines_before_ros_starts(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from asoc_ugv_sim.node_runtime import run_node, split_ros_args
+
+    def factory(**_: Any) -> Any:
+        raise AssertionError("the node must not be built")
+
+    assert run_node("probe", "usage: probe", factory, ["probe", "--help"]) == 0
+    assert capsys.readouterr().out.startswith("usage: probe")
+    missing = tmp_path / "absent.yaml"
+    assert run_node("probe", "", factory, ["probe", "--ros-args", "--params-file", str(missing)]) == 2
+    assert str(missing) in capsys.readouterr().err
+    assert run_node("probe", "", factory, ["probe", "stray"]) == 2
+    assert "unexpected argument(s) stray" in capsys.readouterr().err
+    assert split_ros_args(["-o", "x", "--ros-args", "-p", "a:=1"]) == (["-o", "x"], ["--ros-args", "-p", "a:=1"])
+    assert split_ros_args(["x"]) == (["x"], [])
+
+
+def test_run_node_start_up_errors_are_one_line_with_their_exit_code(capsys: pytest.CaptureFixture[str]) -> None:
+    from asoc_ugv_sim.node_runtime import run_node
+
+    class NodeInputError(Exception):
+        pass
+
+    def bad_parameter(**_: Any) -> Any:
+        raise ParameterError("rate: must be > 0")
+
+    def bad_input(**_: Any) -> Any:
+        raise NodeInputError("run1: no such bag")
+
+    assert run_node("probe", "", bad_parameter, ["probe"]) == 2
+    assert capsys.readouterr().err.strip() == "probe: bad parameter: rate: must be > 0"
+    assert run_node("probe", "", bad_input, ["probe"], errors={NodeInputError: 1}) == 1
+    assert capsys.readouterr().err.strip() == "probe: run1: no such bag"
+
+
+def test_run_node_ends_with_the_nodes_done_future_and_on_shutdown_gives_the_code() -> None:
+    import rclpy
+    from rclpy.task import Future
+
+    from asoc_ugv_sim.node_runtime import run_node
+
+    class ShutdownError(Exception):
+        pass
+
+    calls = []
+
+    def factory(context: Any) -> Any:
+        node = rclpy.create_node("probe", context=context)
+        node.done = Future()
+        node.create_timer(0.01, lambda: node.done.set_result(True))
+        node.on_exit = lambda: calls.append("on_exit")
+
+        def on_shutdown() -> None:
+            calls.append("on_shutdown")
+            raise ShutdownError("bag not written")
+
+        node.on_shutdown = on_shutdown
+        return node
+
+    assert run_node("probe", "", factory, ["probe"], errors={ShutdownError: 1}, executor="single") == 1
+    assert calls == ["on_exit", "on_shutdown"]
