@@ -170,13 +170,16 @@ def _descriptor(spec: ParamSpec, kind: str) -> ParameterDescriptor:
 
 
 def _declare_one(node: Any, name: str, kind: str, default: Any, spec: ParamSpec) -> Any:
-    """Declare ``name`` and return its value (``default`` if declared without a value and not set).
+    """Declare ``name`` and return its value (None if it has none: declared without default, not set).
 
     A parameter without default (a vehicle constant) or with an empty list as default
-    is declared by its type only: rclpy cannot tell the type of an empty list.
+    is declared by its type only: rclpy cannot tell the type of an empty list. Such a
+    list parameter left unset (or set to an empty list, which has no type either) is
+    its default, the empty list.
     """
     desc = _descriptor(spec, kind)
-    if default is None or (kind in _ARRAY_KINDS and not default):
+    empty_list = kind in _ARRAY_KINDS and default is not None and not default
+    if default is None or empty_list:
         initial: Any = _ROS_TYPE[kind]
     else:
         initial = list(default) if kind in _ARRAY_KINDS else default
@@ -194,8 +197,8 @@ def _declare_one(node: Any, name: str, kind: str, default: Any, spec: ParamSpec)
     try:
         value = node.get_parameter(name).value
     except ParameterUninitializedException:
-        return default
-    return default if value is None else value
+        value = None
+    return tuple(default) if value is None and empty_list else value
 
 
 _KIND_TEXT = {

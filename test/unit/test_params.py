@@ -595,3 +595,30 @@ def test_run_node_ends_with_the_nodes_done_future_and_on_shutdown_gives_the_code
 
     assert run_node("probe", "", factory, ["probe"], errors={ShutdownError: 1}, executor="single") == 1
     assert calls == ["on_exit", "on_shutdown"]
+
+
+@pytest.mark.parametrize("given", ["empty", "untyped", "absent"])
+def test_an_empty_list_for_a_vehicle_array_is_refused_not_defaulted(ros_context: Any, given: str) -> None:
+    # Only list parameters whose default is the empty list fall back to it when unset; the
+    # caster arrays have Table II as default, and an empty list there must be refused.
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from asoc_ugv_sim.node_params import declare_vehicle_params
+
+    vehicle = load_params_section(CONFIG)["vehicle"]
+    over = [Parameter(f"vehicle.{k}", value=v) for k, v in vehicle.items() if not k.startswith("caster_mount")]
+    names = ("caster_mount_radius", "caster_mount_angle")
+    if given == "empty":
+        over += [Parameter(f"vehicle.{k}", Parameter.Type.DOUBLE_ARRAY, []) for k in names]
+    elif given == "untyped":  # as rcl gives `caster_mount_radius: []` of a params file: no type, no value
+        over += [Parameter(f"vehicle.{k}", Parameter.Type.NOT_SET, None) for k in names]
+    node = rclpy.create_node("p_empty", context=ros_context, parameter_overrides=over)
+    try:
+        if given != "absent":
+            with pytest.raises(ParameterError, match=r"^vehicle\.caster_mount_radius"):
+                declare_vehicle_params(node)
+        else:  # not given: Table II's four casters
+            assert declare_vehicle_params(node).n_casters == 4
+    finally:
+        node.destroy_node()
