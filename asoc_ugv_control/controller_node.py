@@ -82,18 +82,10 @@ from std_msgs.msg import Float64MultiArray, String
 from asoc_ugv_sim import interface
 from asoc_ugv_sim.model import AsocModel, wrap_angle
 from asoc_ugv_sim.params import ParameterError
-from asoc_ugv_sim.ros_params import (
-    PathConversionError,
-    config_help,
-    declare_config,
-    declare_vehicle_params,
-    decode_path,
-    ns_to_stamp,
-    param,
-    run_node,
-    stamp_to_ns,
-    vehicle_help,
-)
+from asoc_ugv_sim.conversions import ns_to_stamp, stamp_to_ns
+from asoc_ugv_sim.node_params import config_help, declare_config, declare_vehicle_params, param, vehicle_help
+from asoc_ugv_sim.node_runtime import run_node
+from asoc_ugv_sim.path_codec import PathConversionError, decode_path
 
 from .controllers import InverseDynamicsController, KinematicController
 from .path_tracker import Event, Output, PathBuilder, PathTracker, PreparedPath, TrackerConfig, describe_path

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from asoc_ugv_sim import interface
-from asoc_ugv_sim.ros_params import quaternion_to_yaw, stamp_to_ns
+from asoc_ugv_sim.conversions import quaternion_to_yaw, stamp_to_ns
 
 __all__ = ["JointMap", "MeasuredState", "NoState", "odom_pose", "read_state"]
 

@@ -66,9 +66,11 @@ from std_srvs.srv import Trigger
 
 from . import interface
 from .command_gate import CommandGate, CommandTimeout
+from .conversions import ns_to_stamp
 from .model import AsocModel, wrap_angle
+from .node_params import config_help, declare_config, declare_vehicle_params, param, vehicle_help
+from .node_runtime import run_node
 from .params import ParameterError
-from .ros_params import config_help, declare_config, declare_vehicle_params, ns_to_stamp, param, run_node, vehicle_help
 from .wheel_odometry import WheelOdometry
 
 __all__ = ["SimulatorConfig", "SimulatorNode", "main"]
