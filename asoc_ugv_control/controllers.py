@@ -12,7 +12,7 @@ variant, ``"paper"`` or ``"exact"``, and its own ``VehicleParams``), so the
 model a controller believes in can differ from the plant it drives:
 that is how model mismatch is studied (``reproduce``).
 
-Errors are ``e = X - X_d`` (MODEL_NOTES note 4); the heading error is wrapped to
+Errors are ``e = X - X_d`` (docs/model.md, correction 4); the heading error is wrapped to
 (-pi, pi] so that a vehicle at phi = pi - 0.1 tracking phi_d = -pi + 0.1 sees an
 error of -0.2 rad, not 2 pi - 0.2.
 
@@ -111,7 +111,7 @@ class _TorqueController:
             msg = "reference is not finite"
             raise ValueError(msg)
         e = self._e
-        np.subtract(x[0:3], pd, out=e)  # e = X - X_d (MODEL_NOTES note 4)
+        np.subtract(x[0:3], pd, out=e)  # e = X - X_d (docs/model.md, correction 4)
         e[2] = math.remainder(e[2], _TWO_PI)  # heading error wrapped to [-pi, pi]
         np.subtract(x[3:6], vd, out=self._edot)
         return omega

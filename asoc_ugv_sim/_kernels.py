@@ -11,8 +11,8 @@ contributes a rank-2 term ``H_i^T N H_i`` to the 3x3 mass matrix, where
 
 With ``W = [[1, L_S/2], [1, -L_S/2]]`` the wheel speeds are ``omega_i = W q_i / r``
 (eq. (1)) and ``S_i = W^-T``. Substituting ``D_i = S_i diag(1, L_O)``,
-``B_i = S_i diag(m, J_C + m b^2)`` and ``T_i D_i^-1 / r = A_i^T`` (MODEL_NOTES
-note 8) into eqs. (24)-(26) gives exactly::
+``B_i = S_i diag(m, J_C + m b^2)`` and ``T_i D_i^-1 / r = A_i^T`` (docs/model.md,
+correction 8) into eqs. (24)-(26) gives exactly::
 
     [M + sum_i H_i^T N H_i] Xddot = sum_i H_i^T (W^T k tau_i / r - N Hdot_i Xdot - g_i)
 
@@ -114,7 +114,7 @@ def forward(phi, vel, alpha, tau, prm, pts, exact, acc, alpha_dot, omega):  # no
         s1 = gain * (tr + tl) - n1 * cu
         s2 = gain * half * (tr - tl) - n2 * ca_
         if exact:
-            # rotating-frame terms dropped by eqs. (6)-(7), MODEL_NOTES
+            # rotating-frame terms dropped by eqs. (6)-(7), docs/model.md "Two variants"
             s1 += m * b * ad * ad
             s2 -= m * b * ad * u
         a00 += n1 * h10 * h10 + n2 * h20 * h20

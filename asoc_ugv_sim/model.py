@@ -13,7 +13,7 @@ caster forward along its heading.
 
 Two variants of the dynamics share everything but the caster's rotating-frame
 terms: ``"paper"`` is eqs. (24)-(26) and (29)-(31) as published; ``"exact"``
-adds ``g_i`` (MODEL_NOTES.md), the model of a real rigid-body vehicle.
+adds ``g_i`` (docs/model.md, "Two variants"), the model of a real rigid-body vehicle.
 
 Example::
 
@@ -139,39 +139,36 @@ class AsocModel:
 
     def kinetic_energy(self, x: np.ndarray) -> float:
         """Kinetic energy of body, casters and wheels [J]."""
-        x = self._check_state(x)
-        n = self.n
-        return float(_kernels.kinetic_energy(x[2], x[3:6], x[6 : 6 + n], self._prm, self._pts))
+        pose, velocity, alpha, _ = self.split(self._check_state(x))
+        return float(_kernels.kinetic_energy(pose[2], velocity, alpha, self._prm, self._pts))
 
     # -- dynamics ------------------------------------------------------------------------------
 
     def forward_dynamics(self, x: np.ndarray, tau: np.ndarray | Sequence[float]) -> np.ndarray:
         """Body acceleration ``Xddot`` (3,) under wheel torques ``tau`` (2n,) [N m], eq. (24)."""
-        x = self._check_state(x)
+        pose, velocity, alpha, _ = self.split(self._check_state(x))
         tau = self._check_tau(tau)
-        n = self.n
         _kernels.forward(
-            x[2], x[3:6], x[6 : 6 + n], tau, self._prm, self._pts, self._exact, self._acc, self._alpha_dot, self._omega
+            pose[2], velocity, alpha, tau, self._prm, self._pts, self._exact, self._acc, self._alpha_dot, self._omega
         )
         return self._acc.copy()
 
     def inverse_dynamics(self, x: np.ndarray, accel: np.ndarray | Sequence[float]) -> np.ndarray:
         """Wheel torques (2n,) [N m] that give body acceleration ``accel`` (3,), eqs. (29)-(31)."""
-        x = self._check_state(x)
+        pose, velocity, alpha, _ = self.split(self._check_state(x))
         accel = np.ascontiguousarray(accel, dtype=float)
         if accel.shape != (3,):
             msg = f"accel must have shape (3,), got {accel.shape}"
             raise ValueError(msg)
         tau = np.empty(2 * self.n)
-        n = self.n
-        _kernels.inverse(x[2], x[3:6], x[6 : 6 + n], accel, self._prm, self._pts, self._exact, tau)
+        _kernels.inverse(pose[2], velocity, alpha, accel, self._prm, self._pts, self._exact, tau)
         return tau
 
     def derivative(self, x: np.ndarray, tau: np.ndarray | Sequence[float]) -> np.ndarray:
         """State derivative dx/dt (6 + 3n,) under torques ``tau`` (python-control's ``updfcn``)."""
         x = self._check_state(x)
         acc = self.forward_dynamics(x, tau)
-        return np.concatenate((x[3:6], acc, self._alpha_dot, self._omega))
+        return np.concatenate((self.split(x)[1], acc, self._alpha_dot, self._omega))
 
     # -- integration ---------------------------------------------------------------------------
 
@@ -184,7 +181,7 @@ class AsocModel:
         constraints are built into it, so there is nothing to project back), the
         right-hand side is smooth, and a fixed step keeps the simulator
         deterministic and its cost per step constant. At dt = 1 ms its error is
-        far below MuJoCo's contact creep (see README, Benchmarks).
+        far below MuJoCo's contact creep (docs/benchmarks.md, section 2).
         """
         if not isinstance(x, np.ndarray) or x.dtype != np.float64 or not x.flags.c_contiguous or x.shape != (self.nx,):
             msg = f"x must be a C-contiguous float64 array of shape ({self.nx},) (it is advanced in place)"
@@ -215,4 +212,5 @@ class AsocModel:
 
     def swivel_angles(self, x: np.ndarray) -> np.ndarray:
         """Swivel joint angles ``alpha_i - phi`` wrapped to (-pi, pi] [rad], as in JointState."""
-        return np.asarray(wrap_angle(x[6 : 6 + self.n] - x[2]))
+        pose, _, alpha, _ = self.split(x)
+        return np.asarray(wrap_angle(alpha - pose[2]))

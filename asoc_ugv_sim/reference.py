@@ -1,7 +1,7 @@
 """Literal dense transcription of the paper's matrices and eqs. (24)-(31), for checking.
 
-Every matrix of Section II is built as printed (with MODEL_NOTES.md's
-corrections), block-diagonal and all. It is slow (hundreds of microseconds per
+Every matrix of Section II is built as printed (with the corrections of
+docs/model.md, "Corrections to the printed paper"), block-diagonal and all. It is slow (hundreds of microseconds per
 call) and exists so that the tests can compare the compiled kernels of
 ``asoc_ugv_sim._kernels`` against the paper's own formulation, and so that a
 reader can find each equation.
@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .model import AsocModel
 from .params import VehicleParams
 
 __all__ = ["PaperMatrices", "paper_matrices", "reference_forward", "reference_inverse"]
@@ -56,9 +57,8 @@ class PaperMatrices:
 def paper_matrices(params: VehicleParams, x: np.ndarray) -> PaperMatrices:
     """Build every matrix of Section II at state ``x`` (layout of ``asoc_ugv_sim.model``)."""
     n = params.n_casters
-    phi = x[2]
-    xdot = x[3:6]
-    alpha = x[6 : 6 + n]
+    pose, xdot, alpha, _ = AsocModel(params).split(x)
+    phi = pose[2]
     r = params.wheel_radius
     l_s = params.wheel_split
     l_o = params.caster_offset
@@ -120,13 +120,14 @@ def paper_matrices(params: VehicleParams, x: np.ndarray) -> PaperMatrices:
 
 
 def reference_forward(params: VehicleParams, x: np.ndarray, tau: np.ndarray, *, exact: bool) -> np.ndarray:
-    """Eqs. (24)-(26), plus ``- S g`` inside the bracket for the exact model (MODEL_NOTES)."""
+    """Eqs. (24)-(26), plus ``- S g`` inside the bracket for the exact model (docs/model.md, "Two variants")."""
     P = paper_matrices(params, x)
+    xdot = AsocModel(params).split(x)[1]
     R_inv = np.linalg.inv(P.R)
     inertia = R_inv @ P.J_W @ P.A + P.B @ P.E
     Y = np.linalg.solve(P.M + P.G.T @ P.D_inv @ inertia @ P.G, P.G.T @ P.D_inv)  # eq. (25)
     Z = (R_inv @ P.J_W @ P.A_dot + P.B @ P.E_dot) @ P.G + inertia @ P.G_dot  # eq. (26)
-    rhs = R_inv @ P.K @ tau - Z @ x[3:6]
+    rhs = R_inv @ P.K @ tau - Z @ xdot
     if exact:
         rhs = rhs - P.S @ P.g
     return Y @ rhs  # eq. (24)
@@ -135,10 +136,11 @@ def reference_forward(params: VehicleParams, x: np.ndarray, tau: np.ndarray, *, 
 def reference_inverse(params: VehicleParams, x: np.ndarray, accel: np.ndarray, *, exact: bool) -> np.ndarray:
     """Eqs. (29)-(31), plus ``R S g`` for the exact model."""
     P = paper_matrices(params, x)
+    xdot = AsocModel(params).split(x)[1]
     inertia = P.J_W @ P.A + P.R @ P.B @ P.E
     P_mat = (P.J_W @ P.A_dot + P.R @ P.B @ P.E_dot) @ P.G + inertia @ P.G_dot  # eq. (30)
     Q_mat = P.R @ P.D @ P.G_pinv @ P.M + inertia @ P.G  # eq. (31)
-    out = P_mat @ x[3:6] + Q_mat @ accel
+    out = P_mat @ xdot + Q_mat @ accel
     if exact:
         out = out + P.R @ P.S @ P.g
     return np.linalg.solve(P.K, out)  # eq. (29)

@@ -118,7 +118,7 @@ def rel(got: np.ndarray, want: np.ndarray) -> float:
 @pytest.mark.parametrize("n", NS)
 def test_kernels_match_dense_reference(variant: str, n: int) -> None:
     # reference.py builds every block matrix of eqs. (24)-(31) as printed (with the
-    # corrections of MODEL_NOTES) and solves densely; the kernels use the rank-2 block form
+    # corrections of docs/model.md) and solves densely; the kernels use the rank-2 block form
     # and a 3x3 adjugate. Same maths, different arithmetic: agreement to rounding
     # (1e-10 relative is ~1e5 eps; conditions of the 3x3 systems are below 1e4).
     rng = np.random.default_rng(1000 + n)
@@ -135,7 +135,7 @@ def test_kernels_match_dense_reference(variant: str, n: int) -> None:
 
 
 def test_reference_accepts_ratio_one_and_other_ratio() -> None:
-    # Table II has L_S / (2 L_O) = 0.285 / 0.285 = 1 exactly (MODEL_NOTES note 7), which
+    # Table II has L_S / (2 L_O) = 0.285 / 0.285 = 1 exactly (docs/model.md, correction 7), which
     # makes A_i^T A_i = 2 / r^2 I and can hide a misplaced ratio. Change only L_O: the
     # kernels must follow the reference at both ratios, and the result must change.
     rng = np.random.default_rng(3)
@@ -160,7 +160,7 @@ def test_printed_four_caster_jacobian() -> None:
     # Section III-B prints G for the prototype (casters at body angles 0, pi/2, pi, 3 pi/2,
     # radius L). Caster 1 at angle 0: x_1 = X + L cos(phi), y_1 = Y + L sin(phi), so
     # d x_1/d phi = -L sin(phi) and d y_1/d phi = +L cos(phi): the printed row 2,
-    # [0, 1, L sin(phi)], is a typo (MODEL_NOTES note 1); rows 1 and 3-8 are as printed.
+    # [0, 1, L sin(phi)], is a typo (docs/model.md, correction 1); rows 1 and 3-8 are as printed.
     params = VehicleParams.table2()
     big_l = 0.415
     for phi in (0.0, 0.3, 1.9, -2.6):
@@ -189,7 +189,7 @@ def test_printed_four_caster_jacobian() -> None:
 
 @pytest.mark.parametrize("n", NS)
 def test_g_transpose_times_pseudo_inverse_is_identity(n: int) -> None:
-    # G# = G (G^T G)^-1 (MODEL_NOTES note 3) so that F = G# M Xddot satisfies eq. (12),
+    # G# = G (G^T G)^-1 (docs/model.md, correction 3) so that F = G# M Xddot satisfies eq. (12),
     # G^T F = M Xddot, for every mounting with distinct points.
     rng = np.random.default_rng(40 + n)
     for _ in range(5):
@@ -207,8 +207,8 @@ def test_g_transpose_times_pseudo_inverse_is_identity(n: int) -> None:
 
 @pytest.mark.parametrize("n", NS)
 def test_mass_matrix_is_symmetric_positive_definite(n: int) -> None:
-    # The matrix of eq. (25), M + G^T D^-1 (R^-1 J_W A + B E) G, is symmetric (MODEL_NOTES
-    # note 8: T_i D_i^-1 / r = A_i^T and T_i D_i^-1 B_i = E_i^T diag(m, J_C + m b^2)) and
+    # The matrix of eq. (25), M + G^T D^-1 (R^-1 J_W A + B E) G, is symmetric (docs/model.md,
+    # correction 8: T_i D_i^-1 / r = A_i^T and T_i D_i^-1 B_i = E_i^T diag(m, J_C + m b^2)) and
     # positive definite (it is M plus a sum of Gram matrices). It must also be the matrix of
     # the model's kinetic energy, and the one its forward dynamics inverts:
     # Mbar (Xddot(tau) - Xddot(0)) = G^T A^T K tau (generalised force of the torques,
@@ -517,7 +517,7 @@ def test_variants_agree_without_swivel_rates(n: int) -> None:
 
 @pytest.mark.parametrize("n", NS)
 def test_variants_differ_by_exactly_the_g_terms(n: int) -> None:
-    # From eq. (24) with "- S g" in the bracket (MODEL_NOTES): Xddot_paper - Xddot_exact = Y S g
+    # From eq. (24) with "- S g" in the bracket (docs/model.md, "Two variants"): Xddot_paper - Xddot_exact = Y S g
     # with Y of eq. (25); from eq. (29) with "+ R S g": tau_exact - tau_paper = K^-1 R S g.
     # g is quadratic in the velocity, so doubling every velocity multiplies both
     # differences by exactly 4.
@@ -546,7 +546,7 @@ def test_variants_differ_by_exactly_the_g_terms(n: int) -> None:
 def test_variants_differ_a_lot_at_speed() -> None:
     # Table II at 3 m/s, random misaligned casters, torques ~ N(0, 2 N m): the g_i terms
     # (m b alpha_dot^2 ~ 7.56 * 0.051 * 21^2 ~ 170 N) are of the size of everything else;
-    # MODEL_NOTES reports a median difference of ~40 % in Xddot (see test_model_oracle for
+    # docs/model.md ("Two variants") gives a median difference of ~44 % in Xddot (see test_model_oracle for
     # which one is right). Asserted: median relative difference above 20 %.
     rng = np.random.default_rng(99)
     params = VehicleParams.table2()
@@ -646,7 +646,7 @@ def test_initial_state_and_split() -> None:
 
 
 def test_swivel_angles_are_wrapped_to_minus_pi_pi() -> None:
-    # JointState convention (DESIGN.md): alpha_i - phi wrapped to (-pi, pi]; pi itself stays
+    # JointState convention (docs/architecture.md): alpha_i - phi wrapped to (-pi, pi]; pi itself stays
     # pi and -pi maps to pi.
     model = AsocModel(VehicleParams.table2())
     phi = 0.5

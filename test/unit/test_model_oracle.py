@@ -8,7 +8,7 @@ Coordinates (3 + 3n)::
 
     q = [X, Y, phi, alpha_1..alpha_n, theta_1r, theta_1l, ..., theta_nr, theta_nl]
 
-Geometry (MODEL_NOTES.md): caster i swivels about ``C_i = (X, Y) + R(phi) p_i``; its
+Geometry (docs/model.md, "Symbols and geometry"): caster i swivels about ``C_i = (X, Y) + R(phi) p_i``; its
 heading ``alpha_i`` is absolute, ``c1 = (cos a, sin a)``, ``c2 = (-sin a, cos a)``; the
 axle centre is ``A_i = C_i - L_O c1``, the right wheel at ``A_i - (L_S/2) c2``, the left
 at ``A_i + (L_S/2) c2``; the caster's c.o.m. (mass m, wheels included) is ``b`` ahead of
@@ -396,7 +396,7 @@ def test_paper_model_departs_from_oracle_at_speed(n: int) -> None:
     # At 3 m/s with misaligned casters the swivel rates are of order v / L_O ~ 20 rad/s
     # and m b alpha_dot^2 ~ 7.56 * 0.051 * 400 ~ 150 N per caster: of the order of the
     # inertial forces themselves. The paper's Xddot must then be off by far more than
-    # REL_TOL; MODEL_NOTES reports a median of ~40 % on the Table II vehicle.
+    # REL_TOL; docs/model.md ("Two variants") gives a median of ~44 % on the Table II vehicle.
     rng = np.random.default_rng(300 + n)
     errors = []
     for trial in range(20):
@@ -416,8 +416,8 @@ def test_paper_model_departs_from_oracle_at_speed(n: int) -> None:
 
 
 def test_paper_model_error_on_table2_is_of_the_reported_size() -> None:
-    # MODEL_NOTES: "a median of about 40 % in Xddot at 3 m/s with misaligned casters ...
-    # about 5 % at 0.5 m/s". Measured here on Table II over 300 states per speed (uniform
+    # docs/model.md ("Two variants"): a median of ~44 % in Xddot at 3 m/s with misaligned
+    # casters, ~6 % at 0.5 m/s. Measured here on Table II over 300 states per speed (uniform
     # random caster headings and wheel torques tau ~ N(0, 2 N m)): ~44 % at 3 m/s, ~6 % at
     # 0.5 m/s. The dropped g_i grow with v^2 while the torque part of Xddot does not, so
     # the ratio grows with speed. (At zero torque it does not: both models are then

@@ -44,7 +44,7 @@ from asoc_ugv_sim.ros_params import (
 from asoc_ugv_sim.simulator_node import CommandGate, SimulatorConfig, SimulatorNode, WheelOdometry, joint_names
 
 TABLE2 = VehicleParams.table2()
-# n != 4, unequal mounting radii, L_S / (2 L_O) != 1 (Table II has exactly 1: MODEL_NOTES note 7)
+# n != 4, unequal mounting radii, L_S / (2 L_O) != 1 (Table II has exactly 1: docs/model.md, correction 7)
 THREE = VehicleParams(
     chassis_mass=5.0, chassis_inertia=0.3, caster_mass=2.0, caster_inertia=0.05, caster_com_offset=0.03,
     wheel_split=0.2, caster_offset=0.13, wheel_radius=0.06, wheel_inertia=0.001, gear_ratio=2.0,
