@@ -36,15 +36,17 @@ Modelling choices (docs/model.md, "The MuJoCo vehicle"):
 
 Contacts: each wheel is a sphere of radius r touching a plane at one point, with
 sliding friction only (``condim`` 3: the sphere pivots freely about the vertical,
-like the model's point contact), friction 5 (no sliding under any torque the
-benchmarks apply), elliptic friction cones with ``impratio`` 10 and 10 ``noslip``
-iterations (these remove most of the sliding that soft contacts allow), solref
-(0.002, 1) (time constant [s], damping ratio; ``timeconst=None`` gives 2 dt, the
-smallest MuJoCo accepts, which keeps the creep proportional to dt), solimp
-(0.95, 0.99, 0.001) and the ``implicitfast`` integrator. What remains is a small
-creep of the wheels (sideways and along their rolling direction) that the
-rolling constraints of our model do not have: about 1 mm/s at dt = 1 ms in gentle
-driving, proportional to dt (docs/benchmarks.md).
+like the model's point contact); friction 5, so that traction stays far from the
+friction limit (with friction 1 the wheels slide at up to 0.8 m/s under the
+benchmark's torques); solref (0.002, 1) (time constant [s], damping ratio;
+``timeconst=None`` gives 2 dt, the smallest MuJoCo accepts, which keeps the creep
+proportional to dt; 0.02 s, MuJoCo's default, makes the error 4 to 20 times larger);
+solimp (0.95, 0.99, 0.001); elliptic friction cones, ``impratio`` 10 and 10
+``noslip`` iterations (on the benchmark's profiles these change the error by less
+than 30 %); the ``implicitfast`` integrator. What remains is a creep of the wheels
+(sideways and along their rolling direction) that the rolling constraints of our
+model do not have: 1.4 mm/s to 11 mm/s at dt = 1 ms, 0.8 mm to 15 mm of position
+after 2 s (docs/benchmarks.md, section 2).
 """
 
 from __future__ import annotations
