@@ -4,7 +4,7 @@ Subscribes to ``/path`` (nav_msgs/Path, reliable + transient local, so a path
 sent before the controller starts still arrives), ``/odom`` and ``/joint_states``
 (joints matched by name: caster heading ``alpha_i = swivel_i + phi``; wheel
 speeds), and publishes the 2n wheel torques on ``/wheel_torque_controller/commands``
-(std_msgs/Float64MultiArray, joint order of docs/DESIGN.md), the reference it
+(std_msgs/Float64MultiArray, joint order of docs/architecture.md), the reference it
 tracks (``/controller/reference``), its tracking error (``/controller/tracking_error``),
 its status (``/controller/status``, transient local) and ``/diagnostics``.
 

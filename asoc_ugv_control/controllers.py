@@ -2,7 +2,7 @@
 
 Both take the measured state (pose, inertial velocity, absolute caster
 headings, wheel speeds) and a :class:`~asoc_ugv_control.trajectory.Reference`
-and return the 2n wheel torques [N m] in the joint order of docs/DESIGN.md
+and return the 2n wheel torques [N m] in the joint order of docs/architecture.md
 (right then left wheel of caster 0, then caster 1, ...). Both are ROS-free and
 allocate little per call (a preallocated state vector is reused), so that a
 200 Hz control loop spends tens of microseconds in :meth:`compute`.

@@ -2,7 +2,7 @@
 
 Integrates the forward dynamics (``AsocModel.step``, RK4 at ``physics_rate``)
 under the wheel torques received on ``/wheel_torque_controller/commands``
-(std_msgs/Float64MultiArray, 2n values [N m], joint order of docs/DESIGN.md, as
+(std_msgs/Float64MultiArray, 2n values [N m], joint order of docs/architecture.md, as
 ros2_control's forward effort controller takes them) and publishes
 
 * ``/odom`` (nav_msgs/Odometry): ground truth, ``odom`` -> ``base_link``, twist in

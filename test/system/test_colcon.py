@@ -246,7 +246,7 @@ def help_runs(workspace: Workspace) -> dict[str, tuple[int | None, str]]:
 
 
 def test_setup_py_declares_the_expected_scripts() -> None:
-    # DESIGN.md lists these; a rename in setup.py must be a conscious change of the contract.
+    # docs/architecture.md lists these; a rename in setup.py must be a conscious change of the contract.
     expected = {"simulator", "controller", "send_path", "recorder", "replay", "analyze", "reproduce", "simulate", "run_demo"}
     assert set(SCRIPTS) == expected
     assert len(SCRIPTS) == len(set(SCRIPTS))

@@ -102,7 +102,7 @@ def synthetic_run(e: float = 0.05, dip: float = 0.6, heading: float = 0.1, ramp:
 
 
 def write_synthetic_bag(path: Path, run: dict[str, np.ndarray], *, custom: dict[str, str] | None = None, skip: tuple[str, ...] = ()) -> None:
-    """Write the run as the system would have recorded it (topics, types, QoS of docs/DESIGN.md)."""
+    """Write the run as the system would have recorded it (topics, types, QoS of docs/ros_interface.md)."""
     vol, latched = make_qos(), make_qos(durability="transient_local", depth=1)
     topics = {
         "/odom": ("nav_msgs/msg/Odometry", vol),
