@@ -70,7 +70,7 @@ def random_state(rng: np.random.Generator, model: AsocModel, speed: float = 3.0,
         velocity=velocity,
         caster_headings=rng.uniform(-np.pi, np.pi, model.n),
     )
-    x[6 + model.n :] = rng.uniform(-10.0, 10.0, 2 * model.n)
+    model.split(x)[3][:] = rng.uniform(-10.0, 10.0, 2 * model.n)  # wheel angles
     return x
 
 
@@ -93,9 +93,10 @@ def aligned_headings(params: VehicleParams, x: np.ndarray) -> np.ndarray:
 def mass_matrix_from_energy(model: AsocModel, x: np.ndarray) -> np.ndarray:
     """The 3x3 mass matrix of T = 1/2 Xdot^T Mbar Xdot, by polarisation of kinetic_energy."""
     y = x.copy()
+    velocity = model.split(y)[1]
 
     def energy(v: np.ndarray) -> float:
-        y[3:6] = v
+        velocity[:] = v
         return model.kinetic_energy(y)
 
     e = np.eye(3)
@@ -199,7 +200,7 @@ def test_g_transpose_times_pseudo_inverse_is_identity(n: int) -> None:
         np.testing.assert_allclose(mats.G.T @ mats.G_pinv, np.eye(3), atol=1e-12)
         # and G is the Jacobian of the swivel points: G Xdot = xdot_c
         xc = np.concatenate([caster_point_velocity(params, x, i) for i in range(n)])
-        np.testing.assert_allclose(mats.G @ x[3:6], xc, atol=1e-12)
+        np.testing.assert_allclose(mats.G @ AsocModel(params).split(x)[1], xc, atol=1e-12)
 
 
 # -- mass matrix ---------------------------------------------------------------------------
@@ -272,9 +273,11 @@ def test_pure_translation_closed_form(variant: str, params: VehicleParams) -> No
     t_end = 0.5
     model.step(x, torques, dt=1e-3, steps=500)
     s = v0 * t_end + 0.5 * a * t_end**2
-    np.testing.assert_allclose(x[0:3], [1.0 + s * math.cos(psi), 2.0 + s * math.sin(psi), -0.4], atol=1e-9)
-    np.testing.assert_allclose(x[3:6], [(v0 + a * t_end) * math.cos(psi), (v0 + a * t_end) * math.sin(psi), 0.0], atol=1e-9)
-    np.testing.assert_allclose(x[6 : 6 + n], psi, atol=1e-9)
+    pose, velocity, alpha, _ = model.split(x)
+    np.testing.assert_allclose(pose, [1.0 + s * math.cos(psi), 2.0 + s * math.sin(psi), -0.4], atol=1e-9)
+    v_end = v0 + a * t_end
+    np.testing.assert_allclose(velocity, [v_end * math.cos(psi), v_end * math.sin(psi), 0.0], atol=1e-9)
+    np.testing.assert_allclose(alpha, psi, atol=1e-9)
 
 
 @pytest.mark.parametrize("variant", VARIANTS)
@@ -422,7 +425,8 @@ def test_no_slip_and_rolling_along_a_trajectory(variant: str, params: VehiclePar
             model.step(x, tau, dt)
             record.append(x.copy())
     xs = np.asarray(record)
-    alpha, theta = xs[:, 6 : 6 + n], xs[:, 6 + n :]
+    _, _, alpha_t, theta_t = model.split(xs.T)  # (n, K), (2n, K): split along the state axis
+    alpha, theta = alpha_t.T, theta_t.T
 
     invariant = alpha - r * (theta[:, 0::2] - theta[:, 1::2]) / l_s
     assert np.abs(invariant - invariant[0]).max() < 1e-9
@@ -488,10 +492,11 @@ def test_inverse_dynamics_tracks_along_a_simulated_run() -> None:
     model = AsocModel(params, variant="exact")
     x = model.initial_state(velocity=(1.0, 0.0, 0.0), caster_headings=[0.3, -0.4, 1.2, 0.0])
     accel = np.array([0.5, -0.8, 0.3])
-    v0 = x[3:6].copy()
+    velocity = model.split(x)[1]
+    v0 = velocity.copy()
     for _ in range(1000):
         model.step(x, model.inverse_dynamics(x, accel), 1e-3)
-    np.testing.assert_allclose(x[3:6], v0 + accel * 1.0, atol=1e-3)
+    np.testing.assert_allclose(velocity, v0 + accel * 1.0, atol=1e-3)
 
 
 # -- the two variants ----------------------------------------------------------------------
@@ -506,7 +511,7 @@ def test_variants_agree_without_swivel_rates(n: int) -> None:
     params = random_params(rng, n)
     exact, paper = AsocModel(params, "exact"), AsocModel(params, "paper")
     x = random_state(rng, exact, speed=2.5, yaw_rate=3.0)
-    x[6 : 6 + n] = aligned_headings(params, x)
+    exact.split(x)[2][:] = aligned_headings(params, x)
     alpha_dot, _ = exact.caster_rates(x)
     np.testing.assert_allclose(alpha_dot, 0.0, atol=1e-12)
     tau = rng.normal(0.0, 2.0, 2 * n)
@@ -538,7 +543,7 @@ def test_variants_differ_by_exactly_the_g_terms(n: int) -> None:
     np.testing.assert_allclose(d_forward, y @ mats.S @ mats.g, atol=1e-10 * np.abs(d_forward).max())
     np.testing.assert_allclose(d_inverse, np.linalg.solve(mats.K, mats.R @ mats.S @ mats.g), atol=1e-10 * np.abs(d_inverse).max())
     x2 = x.copy()
-    x2[3:6] *= 2.0
+    exact.split(x2)[1][:] *= 2.0
     d_forward2 = paper.forward_dynamics(x2, tau) - exact.forward_dynamics(x2, tau)
     np.testing.assert_allclose(d_forward2, 4.0 * d_forward, rtol=1e-9, atol=1e-12)
 
@@ -572,7 +577,7 @@ def test_zero_torque_dynamics_are_quadratic_in_velocity(variant: str) -> None:
     base = model.forward_dynamics(x, np.zeros(8))
     for s in (0.5, 3.0, -2.0):
         y = x.copy()
-        y[3:6] *= s
+        model.split(y)[1][:] *= s
         np.testing.assert_allclose(model.forward_dynamics(y, np.zeros(8)), s * s * base, rtol=1e-11, atol=1e-12)
         assert model.kinetic_energy(y) == pytest.approx(s * s * model.kinetic_energy(x), rel=1e-13)
 
@@ -592,10 +597,11 @@ def test_step_is_classical_rk4_with_torque_held(variant: str) -> None:
     tau = rng.normal(0.0, 2.0, 6)
     d = model.derivative(x, tau)
     alpha_dot, omega = model.caster_rates(x)
-    np.testing.assert_array_equal(d[0:3], x[3:6])
-    np.testing.assert_allclose(d[3:6], model.forward_dynamics(x, tau), rtol=1e-15)
-    np.testing.assert_allclose(d[6:9], alpha_dot, rtol=1e-15)
-    np.testing.assert_allclose(d[9:], omega, rtol=1e-15)
+    d_pose, d_velocity, d_alpha, d_wheels = model.split(d)  # dx/dt has the state's layout
+    np.testing.assert_array_equal(d_pose, model.split(x)[1])
+    np.testing.assert_allclose(d_velocity, model.forward_dynamics(x, tau), rtol=1e-15)
+    np.testing.assert_allclose(d_alpha, alpha_dot, rtol=1e-15)
+    np.testing.assert_allclose(d_wheels, omega, rtol=1e-15)
     dt = 2e-3
     k1 = model.derivative(x, tau)
     k2 = model.derivative(x + 0.5 * dt * k1, tau)
@@ -642,7 +648,7 @@ def test_initial_state_and_split() -> None:
     assert alpha.tolist() == [0.1, 0.2, 0.3, 0.4] and wheels.tolist() == [0.0] * 8
     pose[0] = 9.0  # views, not copies
     assert x[0] == 9.0
-    assert model.initial_state(caster_headings=0.7)[6:10].tolist() == [0.7] * 4
+    assert model.split(model.initial_state(caster_headings=0.7))[2].tolist() == [0.7] * 4
 
 
 def test_swivel_angles_are_wrapped_to_minus_pi_pi() -> None:
