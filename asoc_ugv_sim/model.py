@@ -103,7 +103,7 @@ class AsocModel:
         velocity: Sequence[float] = (0.0, 0.0, 0.0),
         caster_headings: float | Sequence[float] = 0.0,
     ) -> np.ndarray:
-        """A state at ``pose`` with absolute caster headings ``alpha`` [rad] and wheel angles 0."""
+        """Make a state at ``pose`` with absolute caster headings ``alpha`` [rad] and wheel angles 0."""
         x = np.zeros(self.nx)
         x[0:3] = pose
         x[3:6] = velocity
@@ -111,7 +111,7 @@ class AsocModel:
         return x
 
     def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Views (pose (3,), velocity (3,), alpha (n,), wheel angles (2n,)) into ``x``."""
+        """Split ``x`` into views: pose (3,), velocity (3,), alpha (n,), wheel angles (2n,)."""
         n = self.n
         return x[0:3], x[3:6], x[6 : 6 + n], x[6 + n :]
 
@@ -189,7 +189,8 @@ class AsocModel:
         if not dt > 0.0:
             msg = f"dt must be > 0 [s], got {dt!r}"
             raise ValueError(msg)
-        _kernels.rk4_steps(x, self._check_tau(tau), float(dt), _check_steps(steps), self._prm, self._pts, self._exact, self._work)
+        tau = self._check_tau(tau)
+        _kernels.rk4_steps(x, tau, float(dt), _check_steps(steps), self._prm, self._pts, self._exact, self._work)
         return x
 
     def step_batch(self, xs: np.ndarray, taus: np.ndarray, dt: float, steps: int = 1) -> np.ndarray:
@@ -197,7 +198,7 @@ class AsocModel:
         if not isinstance(xs, np.ndarray) or xs.dtype != np.float64 or not xs.flags.c_contiguous:
             msg = "xs must be a C-contiguous float64 array (it is advanced in place)"
             raise ValueError(msg)
-        if xs.ndim != 2 or xs.shape[1] != self.nx:
+        if xs.shape[1:] != (self.nx,):  # also refuses 1-D and 3-D arrays
             msg = f"xs must have shape (N, {self.nx}), got {xs.shape}"
             raise ValueError(msg)
         taus = np.ascontiguousarray(taus, dtype=float)

@@ -56,6 +56,38 @@ _ARRAYS: dict[str, tuple[str, str]] = {
 }
 
 
+_MIN_CASTERS = 2  # a single caster cannot carry the body
+_SAME_POINT = 1e-6  # [m], two mounting points closer than this are one
+
+
+def _checked_scalar(name: str, sym: str, unit: str, rule: str, value: Any) -> float:
+    """Check one scalar parameter against its rule ("gt0" positive, "ge0" non-negative) and return it as a float."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise ParameterError(f"vehicle.{name} ({sym} [{unit}]): must be a number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ParameterError(f"vehicle.{name} ({sym} [{unit}]): must be finite, got {value!r}")
+    if rule == "gt0" and not value > 0.0:
+        raise ParameterError(f"vehicle.{name} ({sym} [{unit}]): must be > 0, got {value!r}")
+    if rule == "ge0" and not value >= 0.0:
+        raise ParameterError(f"vehicle.{name} ({sym} [{unit}]): must be >= 0, got {value!r}")
+    return value
+
+
+def _checked_array(name: str, sym: str, unit: str, value: Any) -> tuple[float, ...]:
+    """Check one list parameter (finite numbers) and return it as a tuple of floats."""
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    if isinstance(value, (str, bytes)) or not isinstance(value, Sequence):
+        raise ParameterError(f"vehicle.{name} ({sym} [{unit}]): must be a list of numbers, got {value!r}")
+    items = []
+    for j, item in enumerate(value):
+        if isinstance(item, (bool, np.bool_)) or not isinstance(item, numbers.Real) or not math.isfinite(item):
+            raise ParameterError(f"vehicle.{name}[{j}] ({sym} [{unit}]): must be a finite number, got {item!r}")
+        items.append(float(item))
+    return tuple(items)
+
+
 @dataclass(frozen=True)
 class VehicleParams:
     """Physical parameters of an n-ASOC vehicle (SI units; Table I symbols in brackets).
@@ -82,34 +114,12 @@ class VehicleParams:
 
     def __post_init__(self) -> None:
         for name, (sym, unit, rule) in _SCALARS.items():
-            value = getattr(self, name)
-            if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-                raise ParameterError(f"vehicle.{name} ({sym} [{unit}]): must be a number, got {value!r}")
-            value = float(value)
-            object.__setattr__(self, name, value)
-            if not math.isfinite(value):
-                raise ParameterError(f"vehicle.{name} ({sym} [{unit}]): must be finite, got {value!r}")
-            if rule == "gt0" and not value > 0.0:
-                raise ParameterError(f"vehicle.{name} ({sym} [{unit}]): must be > 0, got {value!r}")
-            if rule == "ge0" and not value >= 0.0:
-                raise ParameterError(f"vehicle.{name} ({sym} [{unit}]): must be >= 0, got {value!r}")
+            object.__setattr__(self, name, _checked_scalar(name, sym, unit, rule, getattr(self, name)))
         for name, (sym, unit) in _ARRAYS.items():
-            value = getattr(self, name)
-            if isinstance(value, np.ndarray):
-                value = value.tolist()
-            if isinstance(value, (str, bytes)) or not isinstance(value, Sequence):
-                raise ParameterError(f"vehicle.{name} ({sym} [{unit}]): must be a list of numbers, got {value!r}")
-            items = []
-            for j, item in enumerate(value):
-                if isinstance(item, (bool, np.bool_)) or not isinstance(item, numbers.Real) or not math.isfinite(item):
-                    raise ParameterError(
-                        f"vehicle.{name}[{j}] ({sym} [{unit}]): must be a finite number, got {item!r}"
-                    )
-                items.append(float(item))
-            object.__setattr__(self, name, tuple(items))
+            object.__setattr__(self, name, _checked_array(name, sym, unit, getattr(self, name)))
         n = len(self.caster_mount_radius)
-        if n < 2:
-            raise ParameterError(f"vehicle.caster_mount_radius: at least 2 casters are needed, got {n}")
+        if n < _MIN_CASTERS:
+            raise ParameterError(f"vehicle.caster_mount_radius: at least {_MIN_CASTERS} casters are needed, got {n}")
         if len(self.caster_mount_angle) != n:
             raise ParameterError(
                 "vehicle.caster_mount_angle: must have one entry per caster "
@@ -121,7 +131,7 @@ class VehicleParams:
         points = self.mount_points
         for i in range(n):
             for j in range(i):
-                if np.hypot(*(points[i] - points[j])) < 1e-6:
+                if np.hypot(*(points[i] - points[j])) < _SAME_POINT:
                     raise ParameterError(
                         f"vehicle.caster_mount_radius/caster_mount_angle: casters {j} and {i} "
                         "are mounted at the same point"
@@ -146,7 +156,7 @@ class VehicleParams:
 
     @classmethod
     def table2(cls) -> VehicleParams:
-        """The 4-caster prototype of Table II."""
+        """Return the 4-caster prototype of Table II."""
         return cls(
             chassis_mass=1.98,
             chassis_inertia=0.1450,
@@ -168,14 +178,16 @@ class VehicleParams:
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(values) - known)
         if unknown:
-            raise ParameterError(f"vehicle: unknown parameter(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
+            msg = f"vehicle: unknown parameter(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}"
+            raise ParameterError(msg)
         missing = sorted(name for name in _SCALARS if name not in values)
         if missing:
-            raise ParameterError(f"vehicle: missing parameter(s) {', '.join(missing)} (physical constants have no default)")
+            msg = f"vehicle: missing parameter(s) {', '.join(missing)} (physical constants have no default)"
+            raise ParameterError(msg)
         return cls(**dict(values))
 
     def to_mapping(self) -> dict[str, Any]:
-        """The ``vehicle`` mapping of a params file (inverse of :meth:`from_mapping`)."""
+        """Return the ``vehicle`` mapping of a params file (inverse of :meth:`from_mapping`)."""
         out: dict[str, Any] = {}
         for f in fields(self):
             value = getattr(self, f.name)
