@@ -109,6 +109,46 @@ def _caster_link(params: VehicleParams, wheel_mass: float) -> tuple[float, float
     return link_mass, link_com, link_inertia
 
 
+def _add_caster(
+    body: ET.Element,
+    params: VehicleParams,
+    i: int,
+    *,
+    link: tuple[float, float, float],
+    wheel_mass: float,
+    contact: dict[str, str],
+) -> None:
+    """Add caster ``i`` (at ``p_i``) to ``body``: its swivel, its link (``link``: mass, c.o.m., inertia), two wheels."""
+    n = params.n_casters
+    r, l_o, half_split = params.wheel_radius, params.caster_offset, 0.5 * params.wheel_split
+    link_mass, link_com, link_inertia = link
+    px, py = params.mount_points[i]
+    caster = ET.SubElement(body, "body", name=f"caster{i}", pos=_vec(px, py, 0.0))
+    ET.SubElement(caster, "joint", name=interface.swivel_joint_names(n)[i], type="hinge", axis="0 0 1")
+    ET.SubElement(
+        caster, "inertial", pos=_vec(link_com, 0.0, 0.0), mass=_fmt(link_mass),
+        diaginertia=_vec(link_inertia, link_inertia, link_inertia),
+    )  # fmt: skip
+    ET.SubElement(
+        caster, "geom", type="capsule", fromto=_vec(0.0, 0.0, 0.4 * r, -l_o, 0.0, 0.4 * r), size=_fmt(0.12 * r),
+        contype="0", conaffinity="0",
+    )  # fmt: skip
+    transverse = _WHEEL_TRANSVERSE * params.wheel_inertia
+    wheel_joints = interface.wheel_joint_names(n)[2 * i : 2 * i + 2]
+    for side, lateral, joint in zip(interface.WHEEL_SIDES, (-half_split, half_split), wheel_joints, strict=True):
+        wheel = ET.SubElement(caster, "body", name=f"caster{i}_{side}_wheel", pos=_vec(-l_o, lateral, 0.0))
+        ET.SubElement(wheel, "joint", name=joint, type="hinge", axis="0 1 0")
+        ET.SubElement(
+            wheel, "inertial", pos="0 0 0", mass=_fmt(wheel_mass),
+            diaginertia=_vec(transverse, params.wheel_inertia, transverse),
+        )  # fmt: skip
+        # contype 0, conaffinity 1: a wheel touches the floor (contype 1) but no other wheel.
+        ET.SubElement(
+            wheel, "geom", name=f"caster{i}_{side}_wheel", type="sphere", size=_fmt(r),
+            contype="0", conaffinity="1", rgba=".2 .2 .2 1", **contact,
+        )  # fmt: skip
+
+
 def vehicle_mjcf(
     params: VehicleParams,
     *,
@@ -160,7 +200,7 @@ def vehicle_mjcf(
         raise MjcfError("vehicle.wheel_inertia (j_W): MuJoCo needs > 0 (a wheel hinge without inertia is singular)")
     n = params.n_casters
     r = params.wheel_radius
-    link_mass, link_com, link_inertia = _caster_link(params, wheel_mass)
+    link = _caster_link(params, wheel_mass)
     contact = {
         "condim": "3",
         "friction": f"{_fmt(friction)} 0 0",
@@ -203,37 +243,11 @@ def vehicle_mjcf(
         contype="0", conaffinity="0", rgba=".3 .5 .8 .6",
     )  # fmt: skip
 
-    swivels = interface.swivel_joint_names(n)
-    wheels = interface.wheel_joint_names(n)
-    half_split = 0.5 * params.wheel_split
-    l_o = params.caster_offset
-    for i, (px, py) in enumerate(params.mount_points):
-        caster = ET.SubElement(body, "body", name=f"caster{i}", pos=_vec(px, py, 0.0))
-        ET.SubElement(caster, "joint", name=swivels[i], type="hinge", axis="0 0 1")
-        ET.SubElement(
-            caster, "inertial", pos=_vec(link_com, 0.0, 0.0), mass=_fmt(link_mass),
-            diaginertia=_vec(link_inertia, link_inertia, link_inertia),
-        )  # fmt: skip
-        ET.SubElement(
-            caster, "geom", type="capsule", fromto=_vec(0.0, 0.0, 0.4 * r, -l_o, 0.0, 0.4 * r), size=_fmt(0.12 * r),
-            contype="0", conaffinity="0",
-        )  # fmt: skip
-        for side, lateral in zip(interface.WHEEL_SIDES, (-half_split, half_split), strict=True):
-            wheel = ET.SubElement(caster, "body", name=f"caster{i}_{side}_wheel", pos=_vec(-l_o, lateral, 0.0))
-            ET.SubElement(wheel, "joint", name=wheels[2 * i + (side == "left")], type="hinge", axis="0 1 0")
-            transverse = _WHEEL_TRANSVERSE * params.wheel_inertia
-            ET.SubElement(
-                wheel, "inertial", pos="0 0 0", mass=_fmt(wheel_mass),
-                diaginertia=_vec(transverse, params.wheel_inertia, transverse),
-            )  # fmt: skip
-            # contype 0, conaffinity 1: a wheel touches the floor (contype 1) but no other wheel.
-            ET.SubElement(
-                wheel, "geom", name=f"caster{i}_{side}_wheel", type="sphere", size=_fmt(r),
-                contype="0", conaffinity="1", rgba=".2 .2 .2 1", **contact,
-            )  # fmt: skip
+    for i in range(n):
+        _add_caster(body, params, i, link=link, wheel_mass=wheel_mass, contact=contact)
 
     actuators = ET.SubElement(root, "actuator")
-    for joint, motor in zip(wheels, actuator_names(n), strict=True):
+    for joint, motor in zip(interface.wheel_joint_names(n), actuator_names(n), strict=True):
         ET.SubElement(actuators, "motor", name=motor, joint=joint, gear=_fmt(params.gear_ratio))
     ET.indent(root)
     return ET.tostring(root, encoding="unicode") + "\n"
