@@ -70,7 +70,7 @@ def random_state(rng: np.random.Generator, model: AsocModel, speed: float = 3.0,
         velocity=velocity,
         caster_headings=rng.uniform(-np.pi, np.pi, model.n),
     )
-    x[6 + model.n :] = rng.uniform(-10.0, 10.0, 2 * model.n)
+    model.split(x)[3][:] = rng.uniform(-10.0, 10.0, 2 * model.n)  # wheel angles
     return x
 
 
@@ -93,9 +93,10 @@ def aligned_headings(params: VehicleParams, x: np.ndarray) -> np.ndarray:
 def mass_matrix_from_energy(model: AsocModel, x: np.ndarray) -> np.ndarray:
     """The 3x3 mass matrix of T = 1/2 Xdot^T Mbar Xdot, by polarisation of kinetic_energy."""
     y = x.copy()
+    velocity = model.split(y)[1]
 
     def energy(v: np.ndarray) -> float:
-        y[3:6] = v
+        velocity[:] = v
         return model.kinetic_energy(y)
 
     e = np.eye(3)
@@ -118,7 +119,7 @@ def rel(got: np.ndarray, want: np.ndarray) -> float:
 @pytest.mark.parametrize("n", NS)
 def test_kernels_match_dense_reference(variant: str, n: int) -> None:
     # reference.py builds every block matrix of eqs. (24)-(31) as printed (with the
-    # corrections of MODEL_NOTES) and solves densely; the kernels use the rank-2 block form
+    # corrections of docs/model.md) and solves densely; the kernels use the rank-2 block form
     # and a 3x3 adjugate. Same maths, different arithmetic: agreement to rounding
     # (1e-10 relative is ~1e5 eps; conditions of the 3x3 systems are below 1e4).
     rng = np.random.default_rng(1000 + n)
@@ -135,7 +136,7 @@ def test_kernels_match_dense_reference(variant: str, n: int) -> None:
 
 
 def test_reference_accepts_ratio_one_and_other_ratio() -> None:
-    # Table II has L_S / (2 L_O) = 0.285 / 0.285 = 1 exactly (MODEL_NOTES note 7), which
+    # Table II has L_S / (2 L_O) = 0.285 / 0.285 = 1 exactly (docs/model.md, correction 7), which
     # makes A_i^T A_i = 2 / r^2 I and can hide a misplaced ratio. Change only L_O: the
     # kernels must follow the reference at both ratios, and the result must change.
     rng = np.random.default_rng(3)
@@ -160,7 +161,7 @@ def test_printed_four_caster_jacobian() -> None:
     # Section III-B prints G for the prototype (casters at body angles 0, pi/2, pi, 3 pi/2,
     # radius L). Caster 1 at angle 0: x_1 = X + L cos(phi), y_1 = Y + L sin(phi), so
     # d x_1/d phi = -L sin(phi) and d y_1/d phi = +L cos(phi): the printed row 2,
-    # [0, 1, L sin(phi)], is a typo (MODEL_NOTES note 1); rows 1 and 3-8 are as printed.
+    # [0, 1, L sin(phi)], is a typo (docs/model.md, correction 1); rows 1 and 3-8 are as printed.
     params = VehicleParams.table2()
     big_l = 0.415
     for phi in (0.0, 0.3, 1.9, -2.6):
@@ -189,7 +190,7 @@ def test_printed_four_caster_jacobian() -> None:
 
 @pytest.mark.parametrize("n", NS)
 def test_g_transpose_times_pseudo_inverse_is_identity(n: int) -> None:
-    # G# = G (G^T G)^-1 (MODEL_NOTES note 3) so that F = G# M Xddot satisfies eq. (12),
+    # G# = G (G^T G)^-1 (docs/model.md, correction 3) so that F = G# M Xddot satisfies eq. (12),
     # G^T F = M Xddot, for every mounting with distinct points.
     rng = np.random.default_rng(40 + n)
     for _ in range(5):
@@ -199,7 +200,7 @@ def test_g_transpose_times_pseudo_inverse_is_identity(n: int) -> None:
         np.testing.assert_allclose(mats.G.T @ mats.G_pinv, np.eye(3), atol=1e-12)
         # and G is the Jacobian of the swivel points: G Xdot = xdot_c
         xc = np.concatenate([caster_point_velocity(params, x, i) for i in range(n)])
-        np.testing.assert_allclose(mats.G @ x[3:6], xc, atol=1e-12)
+        np.testing.assert_allclose(mats.G @ AsocModel(params).split(x)[1], xc, atol=1e-12)
 
 
 # -- mass matrix ---------------------------------------------------------------------------
@@ -207,8 +208,8 @@ def test_g_transpose_times_pseudo_inverse_is_identity(n: int) -> None:
 
 @pytest.mark.parametrize("n", NS)
 def test_mass_matrix_is_symmetric_positive_definite(n: int) -> None:
-    # The matrix of eq. (25), M + G^T D^-1 (R^-1 J_W A + B E) G, is symmetric (MODEL_NOTES
-    # note 8: T_i D_i^-1 / r = A_i^T and T_i D_i^-1 B_i = E_i^T diag(m, J_C + m b^2)) and
+    # The matrix of eq. (25), M + G^T D^-1 (R^-1 J_W A + B E) G, is symmetric (docs/model.md,
+    # correction 8: T_i D_i^-1 / r = A_i^T and T_i D_i^-1 B_i = E_i^T diag(m, J_C + m b^2)) and
     # positive definite (it is M plus a sum of Gram matrices). It must also be the matrix of
     # the model's kinetic energy, and the one its forward dynamics inverts:
     # Mbar (Xddot(tau) - Xddot(0)) = G^T A^T K tau (generalised force of the torques,
@@ -272,9 +273,11 @@ def test_pure_translation_closed_form(variant: str, params: VehicleParams) -> No
     t_end = 0.5
     model.step(x, torques, dt=1e-3, steps=500)
     s = v0 * t_end + 0.5 * a * t_end**2
-    np.testing.assert_allclose(x[0:3], [1.0 + s * math.cos(psi), 2.0 + s * math.sin(psi), -0.4], atol=1e-9)
-    np.testing.assert_allclose(x[3:6], [(v0 + a * t_end) * math.cos(psi), (v0 + a * t_end) * math.sin(psi), 0.0], atol=1e-9)
-    np.testing.assert_allclose(x[6 : 6 + n], psi, atol=1e-9)
+    pose, velocity, alpha, _ = model.split(x)
+    np.testing.assert_allclose(pose, [1.0 + s * math.cos(psi), 2.0 + s * math.sin(psi), -0.4], atol=1e-9)
+    v_end = v0 + a * t_end
+    np.testing.assert_allclose(velocity, [v_end * math.cos(psi), v_end * math.sin(psi), 0.0], atol=1e-9)
+    np.testing.assert_allclose(alpha, psi, atol=1e-9)
 
 
 @pytest.mark.parametrize("variant", VARIANTS)
@@ -422,7 +425,8 @@ def test_no_slip_and_rolling_along_a_trajectory(variant: str, params: VehiclePar
             model.step(x, tau, dt)
             record.append(x.copy())
     xs = np.asarray(record)
-    alpha, theta = xs[:, 6 : 6 + n], xs[:, 6 + n :]
+    _, _, alpha_t, theta_t = model.split(xs.T)  # (n, K), (2n, K): split along the state axis
+    alpha, theta = alpha_t.T, theta_t.T
 
     invariant = alpha - r * (theta[:, 0::2] - theta[:, 1::2]) / l_s
     assert np.abs(invariant - invariant[0]).max() < 1e-9
@@ -488,10 +492,11 @@ def test_inverse_dynamics_tracks_along_a_simulated_run() -> None:
     model = AsocModel(params, variant="exact")
     x = model.initial_state(velocity=(1.0, 0.0, 0.0), caster_headings=[0.3, -0.4, 1.2, 0.0])
     accel = np.array([0.5, -0.8, 0.3])
-    v0 = x[3:6].copy()
+    velocity = model.split(x)[1]
+    v0 = velocity.copy()
     for _ in range(1000):
         model.step(x, model.inverse_dynamics(x, accel), 1e-3)
-    np.testing.assert_allclose(x[3:6], v0 + accel * 1.0, atol=1e-3)
+    np.testing.assert_allclose(velocity, v0 + accel * 1.0, atol=1e-3)
 
 
 # -- the two variants ----------------------------------------------------------------------
@@ -506,7 +511,7 @@ def test_variants_agree_without_swivel_rates(n: int) -> None:
     params = random_params(rng, n)
     exact, paper = AsocModel(params, "exact"), AsocModel(params, "paper")
     x = random_state(rng, exact, speed=2.5, yaw_rate=3.0)
-    x[6 : 6 + n] = aligned_headings(params, x)
+    exact.split(x)[2][:] = aligned_headings(params, x)
     alpha_dot, _ = exact.caster_rates(x)
     np.testing.assert_allclose(alpha_dot, 0.0, atol=1e-12)
     tau = rng.normal(0.0, 2.0, 2 * n)
@@ -517,7 +522,7 @@ def test_variants_agree_without_swivel_rates(n: int) -> None:
 
 @pytest.mark.parametrize("n", NS)
 def test_variants_differ_by_exactly_the_g_terms(n: int) -> None:
-    # From eq. (24) with "- S g" in the bracket (MODEL_NOTES): Xddot_paper - Xddot_exact = Y S g
+    # From eq. (24) with "- S g" in the bracket (docs/model.md, "Two variants"): Xddot_paper - Xddot_exact = Y S g
     # with Y of eq. (25); from eq. (29) with "+ R S g": tau_exact - tau_paper = K^-1 R S g.
     # g is quadratic in the velocity, so doubling every velocity multiplies both
     # differences by exactly 4.
@@ -538,7 +543,7 @@ def test_variants_differ_by_exactly_the_g_terms(n: int) -> None:
     np.testing.assert_allclose(d_forward, y @ mats.S @ mats.g, atol=1e-10 * np.abs(d_forward).max())
     np.testing.assert_allclose(d_inverse, np.linalg.solve(mats.K, mats.R @ mats.S @ mats.g), atol=1e-10 * np.abs(d_inverse).max())
     x2 = x.copy()
-    x2[3:6] *= 2.0
+    exact.split(x2)[1][:] *= 2.0
     d_forward2 = paper.forward_dynamics(x2, tau) - exact.forward_dynamics(x2, tau)
     np.testing.assert_allclose(d_forward2, 4.0 * d_forward, rtol=1e-9, atol=1e-12)
 
@@ -546,7 +551,7 @@ def test_variants_differ_by_exactly_the_g_terms(n: int) -> None:
 def test_variants_differ_a_lot_at_speed() -> None:
     # Table II at 3 m/s, random misaligned casters, torques ~ N(0, 2 N m): the g_i terms
     # (m b alpha_dot^2 ~ 7.56 * 0.051 * 21^2 ~ 170 N) are of the size of everything else;
-    # MODEL_NOTES reports a median difference of ~40 % in Xddot (see test_model_oracle for
+    # docs/model.md ("Two variants") gives a median difference of ~44 % in Xddot (see test_model_oracle for
     # which one is right). Asserted: median relative difference above 20 %.
     rng = np.random.default_rng(99)
     params = VehicleParams.table2()
@@ -572,7 +577,7 @@ def test_zero_torque_dynamics_are_quadratic_in_velocity(variant: str) -> None:
     base = model.forward_dynamics(x, np.zeros(8))
     for s in (0.5, 3.0, -2.0):
         y = x.copy()
-        y[3:6] *= s
+        model.split(y)[1][:] *= s
         np.testing.assert_allclose(model.forward_dynamics(y, np.zeros(8)), s * s * base, rtol=1e-11, atol=1e-12)
         assert model.kinetic_energy(y) == pytest.approx(s * s * model.kinetic_energy(x), rel=1e-13)
 
@@ -592,10 +597,11 @@ def test_step_is_classical_rk4_with_torque_held(variant: str) -> None:
     tau = rng.normal(0.0, 2.0, 6)
     d = model.derivative(x, tau)
     alpha_dot, omega = model.caster_rates(x)
-    np.testing.assert_array_equal(d[0:3], x[3:6])
-    np.testing.assert_allclose(d[3:6], model.forward_dynamics(x, tau), rtol=1e-15)
-    np.testing.assert_allclose(d[6:9], alpha_dot, rtol=1e-15)
-    np.testing.assert_allclose(d[9:], omega, rtol=1e-15)
+    d_pose, d_velocity, d_alpha, d_wheels = model.split(d)  # dx/dt has the state's layout
+    np.testing.assert_array_equal(d_pose, model.split(x)[1])
+    np.testing.assert_allclose(d_velocity, model.forward_dynamics(x, tau), rtol=1e-15)
+    np.testing.assert_allclose(d_alpha, alpha_dot, rtol=1e-15)
+    np.testing.assert_allclose(d_wheels, omega, rtol=1e-15)
     dt = 2e-3
     k1 = model.derivative(x, tau)
     k2 = model.derivative(x + 0.5 * dt * k1, tau)
@@ -642,11 +648,11 @@ def test_initial_state_and_split() -> None:
     assert alpha.tolist() == [0.1, 0.2, 0.3, 0.4] and wheels.tolist() == [0.0] * 8
     pose[0] = 9.0  # views, not copies
     assert x[0] == 9.0
-    assert model.initial_state(caster_headings=0.7)[6:10].tolist() == [0.7] * 4
+    assert model.split(model.initial_state(caster_headings=0.7))[2].tolist() == [0.7] * 4
 
 
 def test_swivel_angles_are_wrapped_to_minus_pi_pi() -> None:
-    # JointState convention (DESIGN.md): alpha_i - phi wrapped to (-pi, pi]; pi itself stays
+    # JointState convention (docs/architecture.md): alpha_i - phi wrapped to (-pi, pi]; pi itself stays
     # pi and -pi maps to pi.
     model = AsocModel(VehicleParams.table2())
     phi = 0.5
