@@ -80,11 +80,11 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
 from asoc_ugv_sim import interface
-from asoc_ugv_sim.model import AsocModel, wrap_angle
-from asoc_ugv_sim.params import ParameterError
 from asoc_ugv_sim.conversions import ns_to_stamp, stamp_to_ns
+from asoc_ugv_sim.model import AsocModel, wrap_angle
 from asoc_ugv_sim.node_params import config_help, declare_config, declare_vehicle_params, param, vehicle_help
 from asoc_ugv_sim.node_runtime import run_node
+from asoc_ugv_sim.params import ParameterError
 from asoc_ugv_sim.path_codec import PathConversionError, decode_path
 
 from .controllers import InverseDynamicsController, KinematicController

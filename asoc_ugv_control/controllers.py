@@ -186,7 +186,9 @@ class InverseDynamicsController(_TorqueController):
         self.hold_period = hold_period
         self._aq = np.empty(3)
 
-    def compute(self, pose: Vector, velocity: Vector, alpha: Vector, wheel_speeds: Vector, ref: Reference) -> np.ndarray:
+    def compute(
+        self, pose: Vector, velocity: Vector, alpha: Vector, wheel_speeds: Vector, ref: Reference
+    ) -> np.ndarray:
         """Wheel torques (2n,) [N m] for the measured state and the reference.
 
         ``pose`` (3,) inertial, ``velocity`` (3,) inertial frame, ``alpha`` (n,)
@@ -281,7 +283,9 @@ class KinematicController(_TorqueController):
         """``Xdot_c`` (3,) [m/s, m/s, rad/s] of the last :meth:`compute`."""
         return self._vc.copy()
 
-    def compute(self, pose: Vector, velocity: Vector, alpha: Vector, wheel_speeds: Vector, ref: Reference) -> np.ndarray:
+    def compute(
+        self, pose: Vector, velocity: Vector, alpha: Vector, wheel_speeds: Vector, ref: Reference
+    ) -> np.ndarray:
         """Wheel torques (2n,) [N m] for the measured state and the reference (same inputs as the ID controller)."""
         omega = self._load(pose, velocity, alpha, wheel_speeds, ref)
         x = self._x

@@ -20,7 +20,7 @@ import shutil
 import signal
 import sys
 import time
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 from asoc_ugv_sim import interface
@@ -91,7 +91,9 @@ class _StatusWatcher:
         self.context = rclpy.context.Context()
         rclpy.init(context=self.context)
         self.node = rclpy.create_node("run_demo_watcher", context=self.context)
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        latched = QoSProfile(
+            depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+        )
         self.status = ""
         self.sim_time = 0.0
         self.position = (0.0, 0.0)
@@ -132,7 +134,14 @@ def _run_one(args: argparse.Namespace, controller: str, run_dir: Path, params: P
     ros = ["--ros-args", "--params-file", str(params)]
     # Node-qualified overrides (`node:name:=value`) beat a node section of the params file;
     # a plain `-p name:=value` would not.
-    sim_argv = [_bin("simulator"), *ros, "-p", f"simulator:time_mode:={args.time_mode}", "-p", f"simulator:model:={args.model}"]
+    sim_argv = [
+        _bin("simulator"),
+        *ros,
+        "-p",
+        f"simulator:time_mode:={args.time_mode}",
+        "-p",
+        f"simulator:model:={args.model}",
+    ]
     ctl_argv = [
         _bin("controller"),
         *ros,
@@ -251,7 +260,7 @@ def main(argv: list[str] | None = None) -> int:
     if not args.speed > 0:
         print("run_demo: --speed must be > 0 [m/s]", file=sys.stderr)
         return 2
-    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
     run_dir = args.out / f"run_{stamp}"
     run_dir.mkdir(parents=True, exist_ok=False)
     controllers = CONTROLLERS if args.controller == "both" else (args.controller,)
@@ -263,7 +272,9 @@ def main(argv: list[str] | None = None) -> int:
     from .analyze import main as analyze_main  # noqa: PLC0415
 
     plots = run_dir / "analysis"
-    code = analyze_main([*map(str, bags), "--labels", *controllers, "--out", str(plots), "--desired-speed", str(args.speed)])
+    code = analyze_main(
+        [*map(str, bags), "--labels", *controllers, "--out", str(plots), "--desired-speed", str(args.speed)]
+    )
     if code != 0:
         print(f"run_demo: analysis failed with code {code}", file=sys.stderr)
         return 1

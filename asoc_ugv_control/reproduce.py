@@ -244,7 +244,9 @@ def controllers() -> list[ControllerSpec]:
             lambda p: InverseDynamicsController(AsocModel(p, "exact"), hold_period=period),
             hold=True,
         ),
-        ControllerSpec("kinematic", "kinematic K_w=2", "kinematic", lambda p: KinematicController(AsocModel(p, "paper"))),
+        ControllerSpec(
+            "kinematic", "kinematic K_w=2", "kinematic", lambda p: KinematicController(AsocModel(p, "paper"))
+        ),
     ]
 
 
@@ -268,7 +270,9 @@ def _run(
     traj = Trajectory.from_poses(sc.poses, nominal_speed=sc.speed, corner=corner, max_accel=sc.max_accel)
     plant = AsocModel(params, plant_variant)
     ctrl = spec.build(params)
-    run = simulate(plant, ctrl, traj, t_end=traj.duration, control_rate=CONTROL_RATE, physics_rate=PHYSICS_RATE, hold=spec.hold)
+    run = simulate(
+        plant, ctrl, traj, t_end=traj.duration, control_rate=CONTROL_RATE, physics_rate=PHYSICS_RATE, hold=spec.hold
+    )
     m = tracking_metrics(
         run.t,
         run.pose,
@@ -360,7 +364,7 @@ def format_table(rows: list[Row]) -> str:
     return "\n".join(out)
 
 
-def _jsonable(value: Any) -> Any:  # noqa: ANN401
+def _jsonable(value: Any) -> Any:
     if isinstance(value, float):
         return value if math.isfinite(value) else None
     if isinstance(value, dict):
@@ -434,7 +438,7 @@ def write_plots(out: Path, rows: list[Row]) -> list[Path]:
     corners = ("impulse", "blend")
     paper_runs = (("id_paper", "inverse dynamics", "C0"), ("kinematic", "kinematic", "C3"))
 
-    def save(fig: Any, name: str) -> None:  # noqa: ANN401
+    def save(fig: Any, name: str) -> None:
         fig.tight_layout()
         path = out / name
         fig.savefig(path, dpi=110)
@@ -457,13 +461,17 @@ def write_plots(out: Path, rows: list[Row]) -> list[Path]:
             ax.legend(fontsize=8)
         save(fig, f"{prefix}_xy.png")
 
-    def series(scenario: str, name: str, ylabel: str, value: Callable[[ClosedLoopRun], np.ndarray], *, log: bool) -> None:
+    def series(
+        scenario: str, name: str, ylabel: str, value: Callable[[ClosedLoopRun], np.ndarray], *, log: bool
+    ) -> None:
         fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=not log)
         for ax, corner in zip(axes, corners, strict=True):
             for key, label, color in paper_runs:
                 run = _find(rows, scenario, corner, "paper", key)
                 y = value(run)
-                (ax.semilogy if log else ax.plot)(run.t, np.maximum(y, 1e-9) if log else y, color=color, lw=1.0, label=label)
+                (ax.semilogy if log else ax.plot)(
+                    run.t, np.maximum(y, 1e-9) if log else y, color=color, lw=1.0, label=label
+                )
             if name.endswith("speed.png"):
                 run = _find(rows, scenario, corner, "paper", "id_paper")
                 ax.plot(run.t, np.hypot(run.velocity_d[:, 0], run.velocity_d[:, 1]), "k--", lw=1.0, label="desired")
@@ -477,7 +485,9 @@ def write_plots(out: Path, rows: list[Row]) -> list[Path]:
     err = lambda r: np.hypot(r.pose[:, 0] - r.pose_d[:, 0], r.pose[:, 1] - r.pose_d[:, 1]) * 1e3  # noqa: E731
     series("trajectory1", "fig7_trajectory1_error.png", "position error [mm]", err, log=True)
     series("step", "fig9_step_heading.png", "heading phi [rad]", lambda r: r.pose[:, 2], log=False)
-    series("step", "fig10_step_speed.png", "speed [m/s]", lambda r: np.hypot(r.velocity[:, 0], r.velocity[:, 1]), log=False)
+    series(
+        "step", "fig10_step_speed.png", "speed [m/s]", lambda r: np.hypot(r.velocity[:, 0], r.velocity[:, 1]), log=False
+    )
     series("step", "fig11_step_caster.png", "caster 0 heading alpha [rad]", lambda r: r.alpha[:, 0], log=False)
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))

@@ -218,7 +218,9 @@ def _send(opts: argparse.Namespace, poses: np.ndarray, stamps: np.ndarray | None
     node = rclpy.create_node("send_path")
     code = 0
     try:
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        latched = QoSProfile(
+            depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+        )
         pub = node.create_publisher(Path, opts.topic, latched)
         deadline = time.monotonic() + opts.wait
 

@@ -39,7 +39,7 @@ _OPTS = {"cache": True, "fastmath": False, "nogil": True, "error_model": "numpy"
 
 
 @njit(**_OPTS)
-def _solve3_sym(a00, a01, a02, a11, a12, a22, b0, b1, b2, out):  # noqa: PLR0913
+def _solve3_sym(a00, a01, a02, a11, a12, a22, b0, b1, b2, out):
     """Solve a symmetric positive definite 3x3 system by its adjugate."""
     c00 = a11 * a22 - a12 * a12
     c01 = a02 * a12 - a01 * a22
@@ -54,7 +54,7 @@ def _solve3_sym(a00, a01, a02, a11, a12, a22, b0, b1, b2, out):  # noqa: PLR0913
 
 
 @njit(**_OPTS)
-def forward(phi, vel, alpha, tau, prm, pts, exact, acc, alpha_dot, omega):  # noqa: PLR0913
+def forward(phi, vel, alpha, tau, prm, pts, exact, acc, alpha_dot, omega):
     """Forward dynamics, eq. (24): body acceleration ``acc`` (3,) under wheel torques ``tau`` (2n,).
 
     Also writes ``alpha_dot`` (n,) [rad/s] and the wheel speeds ``omega`` (2n,) [rad/s]
@@ -133,7 +133,7 @@ def forward(phi, vel, alpha, tau, prm, pts, exact, acc, alpha_dot, omega):  # no
 
 
 @njit(**_OPTS)
-def inverse(phi, vel, alpha, acc, prm, pts, exact, tau):  # noqa: PLR0913
+def inverse(phi, vel, alpha, acc, prm, pts, exact, tau):
     """Inverse dynamics, eqs. (29)-(31): wheel torques ``tau`` (2n,) that give ``acc`` (3,).
 
     The body force is split over the casters by ``G# = G (G^T G)^-1`` (eq. (27)):
@@ -201,7 +201,7 @@ def inverse(phi, vel, alpha, acc, prm, pts, exact, tau):  # noqa: PLR0913
 
 
 @njit(**_OPTS)
-def _deriv(x, tau, prm, pts, exact, n, dx, acc, ad, om):  # noqa: PLR0913
+def _deriv(x, tau, prm, pts, exact, n, dx, acc, ad, om):
     forward(x[2], x[3:6], x[6 : 6 + n], tau, prm, pts, exact, acc, ad, om)
     dx[0] = x[3]
     dx[1] = x[4]
@@ -216,7 +216,7 @@ def _deriv(x, tau, prm, pts, exact, n, dx, acc, ad, om):  # noqa: PLR0913
 
 
 @njit(**_OPTS)
-def rk4_steps(x, tau, dt, steps, prm, pts, exact, work):  # noqa: PLR0913
+def rk4_steps(x, tau, dt, steps, prm, pts, exact, work):
     """Advance state ``x`` in place by ``steps`` classical RK4 steps of ``dt`` [s].
 
     ``tau`` is held constant over the interval (zero-order hold, as a motor
@@ -250,7 +250,7 @@ def rk4_steps(x, tau, dt, steps, prm, pts, exact, work):  # noqa: PLR0913
 
 
 @njit(parallel=True, **_OPTS)
-def rk4_steps_batch(xs, taus, dt, steps, prm, pts, exact):  # noqa: PLR0913
+def rk4_steps_batch(xs, taus, dt, steps, prm, pts, exact):
     """Advance many vehicles ``xs`` (N, 6 + 3n) in place under torques ``taus`` (N, 2n)."""
     nv = xs.shape[0]
     nx = xs.shape[1]
@@ -260,7 +260,7 @@ def rk4_steps_batch(xs, taus, dt, steps, prm, pts, exact):  # noqa: PLR0913
 
 
 @njit(**_OPTS)
-def kinetic_energy(phi, vel, alpha, prm, pts):  # noqa: PLR0913
+def kinetic_energy(phi, vel, alpha, prm, pts):
     """Kinetic energy [J]: body plus sum over casters of q_i^T N q_i / 2."""
     m_u = prm[0]
     j_body = prm[1]

@@ -53,7 +53,7 @@ def versions(modules: Iterable[str]) -> str:
 def _git_commit() -> str:
     try:
         head = subprocess.run(
-            ["git", "-C", str(REPO), "rev-parse", "--short", "HEAD"],  # noqa: S607
+            ["git", "-C", str(REPO), "rev-parse", "--short", "HEAD"],
             capture_output=True, text=True, check=True, timeout=10,
         ).stdout.strip()
     except (OSError, subprocess.SubprocessError):
@@ -67,13 +67,17 @@ def print_header(title: str, modules: Iterable[str] = ("numpy", "numba", "mujoco
     load = " ".join(f"{v:.2f}" for v in os.getloadavg()) if hasattr(os, "getloadavg") else "n/a"
     blas = {k: v for k, v in os.environ.items() if k.startswith("OPENBLAS_")}
     print(f"# {title}")
-    print(f"command : {Path(sys.executable).relative_to(REPO) if sys.executable.startswith(str(REPO)) else sys.executable} "
-          f"{' '.join([Path(sys.argv[0]).resolve().relative_to(REPO).as_posix(), *sys.argv[1:]])}")
-    print(f"machine : {cpu_model()}, {os.cpu_count()} logical cores ({usable} usable), {platform.system()} {platform.release()}")
+    print(
+        f"command : {Path(sys.executable).relative_to(REPO) if sys.executable.startswith(str(REPO)) else sys.executable} "
+        f"{' '.join([Path(sys.argv[0]).resolve().relative_to(REPO).as_posix(), *sys.argv[1:]])}"
+    )
+    print(
+        f"machine : {cpu_model()}, {os.cpu_count()} logical cores ({usable} usable), {platform.system()} {platform.release()}"
+    )
     print(f"python  : {platform.python_version()}; {versions(modules)}")
     if blas:
         print(f"env     : {' '.join(f'{k}={v}' for k, v in sorted(blas.items()))}")
-    print(f"date    : {_dt.datetime.now(_dt.timezone.utc).isoformat(timespec='seconds')}, load average {load}")
+    print(f"date    : {_dt.datetime.now(_dt.UTC).isoformat(timespec='seconds')}, load average {load}")
     print(f"commit  : {_git_commit()}")
     for line in extra:
         print(line)

@@ -59,7 +59,7 @@ def main() -> int:
         # trigger it); the loops below see the stop future within 0.1 s instead.
         hidden = list(node.guards)
         for guard in hidden:
-            node._guards.remove(guard)  # noqa: SLF001
+            node._guards.remove(guard)
         ex = EventsExecutor()
         ex.add_node(node)
         print(f"[_node_variant] {node.get_name()}: spinning with the EventsExecutor", file=sys.stderr, flush=True)

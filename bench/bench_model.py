@@ -95,9 +95,11 @@ def bench_four_casters(repeat: int, min_time: float, loop_steps: int) -> None:
     d_dense = dense_derivative(params, x0, tau, True)
     x_kernel = model.step(x0.copy(), tau, DT)
     x_dense = dense_rk4_step(params, x0, tau, DT, True)
-    print("check: |forward kernel - reference| = "
-          f"{np.max(np.abs(acc_kernel - acc_ref)):.1e}, |dense derivative acc - reference| = "
-          f"{np.max(np.abs(d_dense[3:6] - acc_ref)):.1e}, |RK4 step kernel - dense| = {np.max(np.abs(x_kernel - x_dense)):.1e}")
+    print(
+        "check: |forward kernel - reference| = "
+        f"{np.max(np.abs(acc_kernel - acc_ref)):.1e}, |dense derivative acc - reference| = "
+        f"{np.max(np.abs(d_dense[3:6] - acc_ref)):.1e}, |RK4 step kernel - dense| = {np.max(np.abs(x_kernel - x_dense)):.1e}"
+    )
     print()
 
     # Long loops coast (zero torque): energy is conserved, the state stays bounded, and the
@@ -126,10 +128,14 @@ def bench_four_casters(repeat: int, min_time: float, loop_steps: int) -> None:
     print()
     print("ratios (best / best, same run):")
     print(f"  forward dynamics: dense numpy / Python API        {t_ref_fd.best / t_fd.best:8.0f} x")
-    print(f"  forward dynamics: dense numpy / compiled loop     {t_ref_fd.best / (t_loop.best / loop_steps / 4):8.0f} x")
+    print(
+        f"  forward dynamics: dense numpy / compiled loop     {t_ref_fd.best / (t_loop.best / loop_steps / 4):8.0f} x"
+    )
     print(f"  RK4 step:         dense numpy / Python API step   {t_ref_rk4.best / t_step1.best:8.0f} x")
     print(f"  RK4 step:         dense numpy / compiled loop     {t_ref_rk4.best / (t_loop.best / loop_steps):8.0f} x")
-    print(f"  Python API call overhead on one RK4 step          {(t_step1.best - t_loop.best / loop_steps) * 1e6:8.2f} us")
+    print(
+        f"  Python API call overhead on one RK4 step          {(t_step1.best - t_loop.best / loop_steps) * 1e6:8.2f} us"
+    )
     print(f"  single vehicle, compiled loop: {1.0 / (t_loop.best / loop_steps):,.0f} steps/s = "
           f"{1.0 / (t_loop.best / loop_steps) * DT:,.0f} x real time at dt = {DT:g} s")
     print()
@@ -149,7 +155,9 @@ def bench_casters(repeat: int, loop_steps: int, ns: tuple[int, ...]) -> None:
         t_api = time_call(lambda: model.forward_dynamics(x0, tau), repeat=repeat, min_time=0.05)  # noqa: B023
         t_ref = time_call(lambda: reference_forward(params, x0, tau, exact=True), repeat=repeat, min_time=0.05)  # noqa: B023
         rows.append((n, t_loop.best / loop_steps, t_loop.median / loop_steps, t_api.best, t_ref.best))
-    print(f"## cost against the number of casters n (evenly spaced, radius 0.415 m; best of {repeat}, median in brackets)")
+    print(
+        f"## cost against the number of casters n (evenly spaced, radius 0.415 m; best of {repeat}, median in brackets)"
+    )
     a, b, worst = fit_line([float(r[0]) for r in rows], [r[1] for r in rows])
     print(f"{'n':>3s} {'RK4 step, compiled loop [us]':>30s} {'t/n [us]':>9s} {'(t - t0)/n [us]':>16s} "
           f"{'forward_dynamics API [us]':>26s} {'dense reference_forward [us]':>29s}")
@@ -159,8 +167,10 @@ def bench_casters(repeat: int, loop_steps: int, ns: tuple[int, ...]) -> None:
     print(f"fit, compiled RK4 step: t(n) = t0 + slope * n = {a * 1e6:.3f} us + {b * 1e6:.3f} us * n; "
           f"largest residual {worst * 100:.1f} % of t(n)")
     n_lo, n_hi = rows[0], rows[-1]
-    print(f"growth from n = {n_lo[0]} to {n_hi[0]} ({n_hi[0] / n_lo[0]:.0f}x casters): compiled RK4 step "
-          f"{n_hi[1] / n_lo[1]:.2f}x, Python API forward {n_hi[3] / n_lo[3]:.2f}x, dense reference {n_hi[4] / n_lo[4]:.2f}x")
+    print(
+        f"growth from n = {n_lo[0]} to {n_hi[0]} ({n_hi[0] / n_lo[0]:.0f}x casters): compiled RK4 step "
+        f"{n_hi[1] / n_lo[1]:.2f}x, Python API forward {n_hi[3] / n_lo[3]:.2f}x, dense reference {n_hi[4] / n_lo[4]:.2f}x"
+    )
     print()
 
 

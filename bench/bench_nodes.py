@@ -97,7 +97,6 @@ class CpuWindow:
 def bench_compute(repeat: int) -> None:
     from asoc_ugv_control.controllers import InverseDynamicsController, KinematicController
     from asoc_ugv_control.trajectory import Trajectory
-
     from asoc_ugv_sim import AsocModel, VehicleParams
 
     model = AsocModel(VehicleParams.table2(), "exact")
@@ -118,7 +117,9 @@ def bench_compute(repeat: int) -> None:
         "KinematicController.compute": KinematicController(model),
         "KinematicController.compute (feedforward)": KinematicController(model, feedforward=True),
     }
-    print(f"## 1. controller compute in-process, 4-caster Table II, exact model [us per call: best / median of {repeat}]")
+    print(
+        f"## 1. controller compute in-process, 4-caster Table II, exact model [us per call: best / median of {repeat}]"
+    )
     rows = []
     for name, law in laws.items():
         it = iter(())
@@ -164,7 +165,9 @@ class Monitor:
 
         self.node = rclpy.create_node("bench_monitor", namespace=namespace)
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        latched = QoSProfile(
+            depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+        )
         self._path_pub = self.node.create_publisher(PathMsg, "path", latched)
         self.node.create_subscription(DiagnosticArray, "diagnostics", self._on_diag, qos)
         self._qos = qos
@@ -253,7 +256,9 @@ def _node_argv(name: str, namespace: str, params: list[str]) -> list[str]:
     return argv
 
 
-def _diag_series(samples: list[tuple[float, dict[str, str]]], t0: float, t1: float, key: str) -> list[tuple[float, float]]:
+def _diag_series(
+    samples: list[tuple[float, dict[str, str]]], t0: float, t1: float, key: str
+) -> list[tuple[float, float]]:
     return [(t, float(v[key])) for t, v in samples if t0 <= t <= t1 and key in v]
 
 
@@ -306,13 +311,19 @@ def run_wall(monitor: Monitor, env: dict[str, str], namespace: str, log_dir: Pat
         out["steps_in_window"] = sb - sa
         out["late_steps_in_window"] = late[-1][1] - late[0][1]
     out["rtf"] = [v for _, v in _diag_series(sim_d, t0, t1 + 0.5, "real_time_factor")]
-    out["max_lateness_ms"] = max((v for _, v in _diag_series(sim_d, t0, t1 + 0.5, "max_lateness_ms")), default=float("nan"))
+    out["max_lateness_ms"] = max(
+        (v for _, v in _diag_series(sim_d, t0, t1 + 0.5, "max_lateness_ms")), default=float("nan")
+    )
     out["slips"] = max((v for _, v in _diag_series(sim_d, t0, t1 + 0.5, "slips")), default=float("nan"))
     ticks = _diag_series(ctl_d, t0, t1 + 0.5, "ticks")
     if len(ticks) >= 2:
         out["control_rate_hz"] = (ticks[-1][1] - ticks[0][1]) / (ticks[-1][0] - ticks[0][0])
-    out["compute_mean_ms"] = float(np.mean([v for _, v in _diag_series(ctl_d, t0, t1 + 0.5, "compute_time_mean_ms")] or [np.nan]))
-    out["compute_max_ms"] = max((v for _, v in _diag_series(ctl_d, t0, t1 + 0.5, "compute_time_max_ms")), default=float("nan"))
+    out["compute_mean_ms"] = float(
+        np.mean([v for _, v in _diag_series(ctl_d, t0, t1 + 0.5, "compute_time_mean_ms")] or [np.nan])
+    )
+    out["compute_max_ms"] = max(
+        (v for _, v in _diag_series(ctl_d, t0, t1 + 0.5, "compute_time_max_ms")), default=float("nan")
+    )
     out["cmd_publish_interval"] = percentiles(np.diff(monitor.cmd_source_ns))
     out["cmd_receive_interval"] = percentiles(np.diff(monitor.cmd_received_ns))
     out["cmd_count"] = len(monitor.cmd_source_ns)
@@ -335,8 +346,10 @@ def print_wall(r: dict[str, Any], duration: float) -> None:
     print(f"simulator CPU {r['cpu_simulator_pct']:.1f} % of one core; controller CPU {r['cpu_controller_pct']:.1f} %; "
           f"monitor (this process) {r['cpu_monitor_pct']:.1f} %")
     if "control_rate_hz" in r:
-        print(f"controller: {r['control_rate_hz']:.1f} ticks/s; compute() per tick mean {r['compute_mean_ms'] * 1e3:.1f} us, "
-              f"max {r['compute_max_ms'] * 1e3:.0f} us (its /diagnostics; target < 200 us)")
+        print(
+            f"controller: {r['control_rate_hz']:.1f} ticks/s; compute() per tick mean {r['compute_mean_ms'] * 1e3:.1f} us, "
+            f"max {r['compute_max_ms'] * 1e3:.0f} us (its /diagnostics; target < 200 us)"
+        )
     pub, rec = r["cmd_publish_interval"], r["cmd_receive_interval"]
     print(f"200 Hz command jitter, {r['cmd_count']} commands [us]: publish interval p50 {pub['p50']:.0f}, "
           f"p99 {pub['p99']:.0f}, max {pub['max']:.0f}; receive interval p50 {rec['p50']:.0f}, "
@@ -424,7 +437,12 @@ def run_probe(args: argparse.Namespace) -> int:
                     self.done.set_result(True)
                     return
                 if self.phase == "warmup":
-                    self.t0, self.me0, self.peer0, self.m0 = now, _cpu_seconds(psutil.Process()), _cpu_seconds(peer), _machine_busy()
+                    self.t0, self.me0, self.peer0, self.m0 = (
+                        now,
+                        _cpu_seconds(psutil.Process()),
+                        _cpu_seconds(peer),
+                        _machine_busy(),
+                    )
                     self.first_cmd = len(self.cmd_ns)
                     self.window = (self.k + 1, 0)
                     self.phase, self.phase_end = "measure", now + args.duration
@@ -556,16 +574,20 @@ def print_latency(r: dict[str, Any]) -> None:
         return
     lc, lf = c["latency"], f["latency"]
     print(f"{'':34s} {'p50':>8s} {'p99':>8s} {'max':>8s} {'mean':>8s}  [us]")
-    print(f"{'controller node (lockstep:=true)':34s} {lc['p50']:8.0f} {lc['p99']:8.0f} {lc['max']:8.0f} {lc['mean']:8.0f}"
-          f"  {c['states_answered']} of {c['states_sent']} states answered, {c['paired']} timed"
-          + (f" ({c['negative']} pairings rejected)" if c.get("negative") else ""))
+    print(
+        f"{'controller node (lockstep:=true)':34s} {lc['p50']:8.0f} {lc['p99']:8.0f} {lc['max']:8.0f} {lc['mean']:8.0f}"
+        f"  {c['states_answered']} of {c['states_sent']} states answered, {c['paired']} timed"
+        + (f" ({c['negative']} pairings rejected)" if c.get("negative") else "")
+    )
     print(f"{'bare rclpy echo (floor)':34s} {lf['p50']:8.0f} {lf['p99']:8.0f} {lf['max']:8.0f} {lf['mean']:8.0f}"
           f"  {f['received']} of {f['sent']} echoed")
     print(f"ratio controller / floor: p50 {lc['p50'] / lf['p50']:.2f}x, p99 {lc['p99'] / lf['p99']:.2f}x, "
           f"mean {lc['mean'] / lf['mean']:.2f}x (target <= 2x)")
-    print(f"CPU: controller {c['cpu_controller_pct']:.1f} %, probe {c['cpu_probe_pct']:.1f} % "
-          f"(machine busy {c['cpu_machine_pct']:.0f} % of {100 * c['cores']} %); floor: echo {f['cpu_echo_pct']:.1f} %, "
-          f"source {f['cpu_source_pct']:.1f} % (machine busy {f['cpu_machine_pct']:.0f} %)")
+    print(
+        f"CPU: controller {c['cpu_controller_pct']:.1f} %, probe {c['cpu_probe_pct']:.1f} % "
+        f"(machine busy {c['cpu_machine_pct']:.0f} % of {100 * c['cores']} %); floor: echo {f['cpu_echo_pct']:.1f} %, "
+        f"source {f['cpu_source_pct']:.1f} % (machine busy {f['cpu_machine_pct']:.0f} %)"
+    )
     print(f"(the probe's vehicle tracked the path {c['distance_m']:.2f} m from the origin at the end)")
     print()
 
@@ -573,7 +595,9 @@ def print_latency(r: dict[str, Any]) -> None:
 # -- 4. lock-step closed loop --------------------------------------------------------------------
 
 
-def run_lockstep(monitor: Monitor, env: dict[str, str], namespace: str, log_dir: Path, duration: float) -> dict[str, Any]:
+def run_lockstep(
+    monitor: Monitor, env: dict[str, str], namespace: str, log_dir: Path, duration: float
+) -> dict[str, Any]:
     monitor.reset()
     with Procs(log_dir / "lockstep", env) as procs:
         sim = procs.start("simulator", _node_argv("simulator", namespace, [
@@ -602,7 +626,9 @@ def run_lockstep(monitor: Monitor, env: dict[str, str], namespace: str, log_dir:
         out["cpu_us_per_period_simulator"] = 1e4 * out["cpu_simulator_pct"] / periods_per_s
         out["cpu_us_per_period_controller"] = 1e4 * out["cpu_controller_pct"] / periods_per_s
     ctl_d = monitor.diag.get("controller", [])
-    out["compute_mean_ms"] = float(np.mean([v for _, v in _diag_series(ctl_d, t0, t1 + 0.5, "compute_time_mean_ms")] or [np.nan]))
+    out["compute_mean_ms"] = float(
+        np.mean([v for _, v in _diag_series(ctl_d, t0, t1 + 0.5, "compute_time_mean_ms")] or [np.nan])
+    )
     return out
 
 
@@ -610,9 +636,11 @@ def print_lockstep(r: dict[str, Any]) -> None:
     print(f"## 4. lock-step closed loop: simulator (lockstep, 5 ms periods of 5 physics steps) + controller "
           f"(lockstep:=true), {r['wall_s']:.0f} s window")
     if "speed" in r:
-        print(f"simulated {r['sim_seconds']:.1f} s in {r['wall_s']:.1f} s: {r['speed']:.2f} x real time at 200 Hz control "
-              f"(target >= 5x): {'met' if r['speed'] >= 5.0 else 'NOT met'}; "
-              f"{r['speed'] * CONTROL_RATE:.0f} control periods per second")
+        print(
+            f"simulated {r['sim_seconds']:.1f} s in {r['wall_s']:.1f} s: {r['speed']:.2f} x real time at 200 Hz control "
+            f"(target >= 5x): {'met' if r['speed'] >= 5.0 else 'NOT met'}; "
+            f"{r['speed'] * CONTROL_RATE:.0f} control periods per second"
+        )
         print(f"CPU per control period: simulator {r['cpu_us_per_period_simulator']:.0f} us, controller "
               f"{r['cpu_us_per_period_controller']:.0f} us (a period at 5x real time is 1000 us of wall time)")
     print(f"CPU: simulator {r['cpu_simulator_pct']:.1f} %, controller {r['cpu_controller_pct']:.1f} %, monitor "
@@ -630,7 +658,11 @@ def print_summary(summary: dict[tuple[str, str], list[dict[str, Any]]], variants
     print("## summary over rounds (medians; the runs of the variants alternated in time)")
     for variant in variants:
         parts = []
-        lat = [r for r in summary.get(("latency", variant), []) if "error" not in r["controller"] and "error" not in r["floor"]]
+        lat = [
+            r
+            for r in summary.get(("latency", variant), [])
+            if "error" not in r["controller"] and "error" not in r["floor"]
+        ]
         if lat:
             parts.append(f"latency controller p50 {med([r['controller']['latency']['p50'] for r in lat]):.0f} us, "
                          f"p99 {med([r['controller']['latency']['p99'] for r in lat]):.0f} us; floor p50 "
@@ -645,9 +677,11 @@ def print_summary(summary: dict[tuple[str, str], list[dict[str, Any]]], variants
                          "(runs: " + ", ".join(f"{r['speed']:.2f}" for r in lock) + ")")
         wall = [r for r in summary.get(("wall", variant), []) if "physics_rate_hz" in r]
         if wall:
-            parts.append(f"real time: late steps {med([100.0 * r['late_steps_in_window'] / r['steps_in_window'] for r in wall]):.2f} %, "
-                         f"command interval p99 {med([r['cmd_publish_interval']['p99'] for r in wall]):.0f} us, "
-                         f"compute max {med([r['compute_max_ms'] for r in wall]) * 1e3:.0f} us")
+            parts.append(
+                f"real time: late steps {med([100.0 * r['late_steps_in_window'] / r['steps_in_window'] for r in wall]):.2f} %, "
+                f"command interval p99 {med([r['cmd_publish_interval']['p99'] for r in wall]):.0f} us, "
+                f"compute max {med([r['compute_max_ms'] for r in wall]) * 1e3:.0f} us"
+            )
         print(f"{variant:18s} " + "; ".join(parts))
     print()
 

@@ -342,12 +342,16 @@ def print_floor(executor: str, r: dict[str, Any], rate: float) -> None:
         print(f"{executor}: FAILED: {r['error']}")
         return
     lat, per, arr = r["latency"], r["timer_period"], r["command_interarrival"]
-    print(f"### executor: {executor}  ({r['wall_s']:.1f} s window, {r['sent']} sent = {r['sent'] / r['wall_s']:.1f} Hz, "
-          f"{r['received']} echoed, {r['lost']} lost)")
+    print(
+        f"### executor: {executor}  ({r['wall_s']:.1f} s window, {r['sent']} sent = {r['sent'] / r['wall_s']:.1f} Hz, "
+        f"{r['received']} echoed, {r['lost']} lost)"
+    )
     print(f"echo latency, odometry published -> command received [us]: p50 {lat['p50']:8.0f}  p99 {lat['p99']:8.0f}  "
           f"max {lat['max']:8.0f}  mean {lat['mean']:8.0f}")
-    print(f"source timer period (nominal {1e6 / rate:.0f}) [us]:              p50 {per['p50']:8.0f}  p99 {per['p99']:8.0f}  "
-          f"max {per['max']:8.0f}")
+    print(
+        f"source timer period (nominal {1e6 / rate:.0f}) [us]:              p50 {per['p50']:8.0f}  p99 {per['p99']:8.0f}  "
+        f"max {per['max']:8.0f}"
+    )
     print(f"command inter-arrival at the source [us]:                  p50 {arr['p50']:8.0f}  p99 {arr['p99']:8.0f}  "
           f"max {arr['max']:8.0f}")
     print(f"CPU (psutil, % of one core): source {r['cpu_source_pct']:5.1f} %, echo {r['cpu_echo_pct']:5.1f} %; "

@@ -363,9 +363,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--system-duration", type=float, default=None, help="seconds per system run (default 12, quick 5)")
     p.add_argument("--only", choices=("load", "system"), action="append", help="run only these parts")
     p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: from the process id)")
-    p.add_argument("--variant", default="stock",
-                   help="load part: run the recorder as a what-if variant (stock, events, gc_freeze; bench/_node_variant.py)")
-    p.add_argument("--keep", type=Path, default=None, help="keep logs and bags in this new directory (default: deleted)")
+    p.add_argument(
+        "--variant",
+        default="stock",
+        help="load part: run the recorder as a what-if variant (stock, events, gc_freeze; bench/_node_variant.py)",
+    )
+    p.add_argument(
+        "--keep", type=Path, default=None, help="keep logs and bags in this new directory (default: deleted)"
+    )
     p.add_argument("--role", choices=("orchestrator", "generator"), default="orchestrator", help=argparse.SUPPRESS)
     p.add_argument("--topic", default="", help=argparse.SUPPRESS)
     p.add_argument("--peer-pid", type=int, default=0, help=argparse.SUPPRESS)

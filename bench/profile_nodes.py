@@ -121,7 +121,9 @@ def render(path: Path, top: int, threshold: float) -> str:
         return f"(no profile written: {path.name})"
     session = Session.load(str(path))
     root = ConsoleRenderer(show_all=True, processor_options={"filter_threshold": 0.0}).preprocess(session.root_frame())
-    spin = _find(root, ("_spin_events", "spin_until_future_complete", "spin", "spin_once")) if root is not None else None
+    spin = (
+        _find(root, ("_spin_events", "spin_until_future_complete", "spin", "spin_once")) if root is not None else None
+    )
     if spin is None:
         return "(no spin frame in the profile)"
     total = spin.time

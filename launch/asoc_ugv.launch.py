@@ -8,12 +8,13 @@ In ``sim`` and ``lockstep`` the controller runs with ``use_sim_time``; in
 ``lockstep`` it answers one command per simulator state (``lockstep:=true``).
 """
 
-from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
 from launch.substitutions import LaunchConfiguration, PathJoinSubstitution, PythonExpression
 from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
 from launch_ros.substitutions import FindPackageShare
+
+from launch import LaunchDescription
 
 
 def generate_launch_description() -> LaunchDescription:

@@ -19,11 +19,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import conftest  # noqa: F401  (sets ROS_DOMAIN_ID and localhost discovery before rclpy loads)
-from conftest import wait_until
+import conftest  # first: sets ROS_DOMAIN_ID and localhost discovery before rclpy loads
 import numpy as np
 import rclpy
 import yaml
+from conftest import wait_until
 from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -94,7 +94,7 @@ class Probe:
                 self.executor.spin_once(timeout_sec=0.05)
         except (ExternalShutdownException, rclpy.executors.ShutdownException):  # type: ignore[attr-defined]
             pass
-        except Exception:  # noqa: BLE001  (context shut down under the executor)
+        except Exception:  # the context shut down under the executor
             if self.context.ok():
                 raise
 
@@ -115,7 +115,9 @@ class Probe:
     def publisher(self, msg_type: type, topic: str, qos: QoSProfile = RELIABLE) -> Any:
         return self.node.create_publisher(msg_type, topic, qos)
 
-    def record(self, msg_type: type, topic: str, qos: QoSProfile = RELIABLE, keep: Callable[[Any], Any] | None = None) -> Received:
+    def record(
+        self, msg_type: type, topic: str, qos: QoSProfile = RELIABLE, keep: Callable[[Any], Any] | None = None
+    ) -> Received:
         """Record every message of ``topic`` (``keep(msg)`` instead of the message if given)."""
         rec = Received()
         self.topics[topic] = rec
@@ -176,8 +178,8 @@ def make_path(
     stamp0_ns: int | None = None,
 ) -> Any:
     """A nav_msgs/Path from poses (x, y, yaw) [m, m, rad], optional stamps [s], optional explicit quaternions."""
-    from geometry_msgs.msg import PoseStamped  # noqa: PLC0415
-    from nav_msgs.msg import Path as PathMsg  # noqa: PLC0415
+    from geometry_msgs.msg import PoseStamped
+    from nav_msgs.msg import Path as PathMsg
 
     t0 = time.time_ns() if stamp0_ns is None else stamp0_ns
     msg = PathMsg()
@@ -237,8 +239,8 @@ class FakeVehicle:
     """
 
     def __init__(self, probe: Probe, rate: float = 100.0, n: int = 4) -> None:
-        from nav_msgs.msg import Odometry  # noqa: PLC0415
-        from sensor_msgs.msg import JointState  # noqa: PLC0415
+        from nav_msgs.msg import Odometry
+        from sensor_msgs.msg import JointState
 
         self.probe = probe
         self.pose = [0.0, 0.0, 0.0]  # x [m], y [m], yaw [rad]
@@ -267,7 +269,12 @@ class FakeVehicle:
                 o.header.stamp.sec, o.header.stamp.nanosec = sec, nsec
                 o.pose.pose.position.x, o.pose.pose.position.y = float(self.pose[0]), float(self.pose[1])
                 q = self.quaternion or (0.0, 0.0, math.sin(0.5 * self.pose[2]), math.cos(0.5 * self.pose[2]))
-                o.pose.pose.orientation.x, o.pose.pose.orientation.y, o.pose.pose.orientation.z, o.pose.pose.orientation.w = map(float, q)
+                (
+                    o.pose.pose.orientation.x,
+                    o.pose.pose.orientation.y,
+                    o.pose.pose.orientation.z,
+                    o.pose.pose.orientation.w,
+                ) = map(float, q)
                 o.twist.twist.linear.x, o.twist.twist.linear.y, o.twist.twist.angular.z = map(float, self.twist)
                 self._pub_odom.publish(o)
             if self.joints_on:

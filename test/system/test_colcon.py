@@ -94,7 +94,7 @@ def _ignore(directory: str, names: list[str]) -> set[str]:
 def sourced(ws: Workspace, argv: list[str], env: dict[str, str], timeout: float) -> subprocess.CompletedProcess[str]:
     """Run argv in a bash that has sourced the workspace's install/setup.bash."""
     script = 'source "$1/install/setup.bash" || exit 97; shift; exec "$@"'
-    return subprocess.run(  # noqa: S603
+    return subprocess.run(
         ["bash", "-c", script, "bash", str(ws.root), *argv],
         env=env,
         cwd=ws.root,
@@ -126,7 +126,7 @@ def workspace(tmp_path_factory: pytest.TempPathFactory) -> Workspace:
     env.pop("COLCON_DEFAULTS_FILE", None)
     start = time.monotonic()
     try:
-        proc = subprocess.run(  # noqa: S603
+        proc = subprocess.run(
             [str(colcon), "build", "--base-paths", "src", "--event-handlers", "console_direct+"],
             cwd=root,
             env=env,
@@ -217,8 +217,16 @@ def help_runs(workspace: Workspace) -> dict[str, tuple[int | None, str]]:
             continue
         logs[name] = workspace.root / f"help_{name}.log"
         with logs[name].open("w") as handle:
-            procs[name] = subprocess.Popen(  # noqa: S603
-                ["bash", "-c", 'source "$1/install/setup.bash" || exit 97; shift; exec "$@"', "bash", str(workspace.root), str(exe), "--help"],
+            procs[name] = subprocess.Popen(
+                [
+                    "bash",
+                    "-c",
+                    'source "$1/install/setup.bash" || exit 97; shift; exec "$@"',
+                    "bash",
+                    str(workspace.root),
+                    str(exe),
+                    "--help",
+                ],
                 env=env,
                 cwd=workspace.root,
                 stdout=handle,
@@ -247,13 +255,25 @@ def help_runs(workspace: Workspace) -> dict[str, tuple[int | None, str]]:
 
 def test_setup_py_declares_the_expected_scripts() -> None:
     # docs/architecture.md lists these; a rename in setup.py must be a conscious change of the contract.
-    expected = {"simulator", "controller", "send_path", "recorder", "replay", "analyze", "reproduce", "simulate", "run_demo"}
+    expected = {
+        "simulator",
+        "controller",
+        "send_path",
+        "recorder",
+        "replay",
+        "analyze",
+        "reproduce",
+        "simulate",
+        "run_demo",
+    }
     assert set(SCRIPTS) == expected
     assert len(SCRIPTS) == len(set(SCRIPTS))
 
 
 @pytest.mark.parametrize("name", SCRIPTS)
-def test_console_script_installed_and_answers_help(workspace: Workspace, help_runs: dict[str, tuple[int | None, str]], name: str) -> None:
+def test_console_script_installed_and_answers_help(
+    workspace: Workspace, help_runs: dict[str, tuple[int | None, str]], name: str
+) -> None:
     assert workspace.returncode == 0, workspace.output
     exe = workspace.prefix / "lib" / PACKAGE / name
     assert exe.is_file(), f"{exe} not installed (setup.cfg install_scripts / script_dir must be $base/lib/{PACKAGE})"
@@ -261,7 +281,9 @@ def test_console_script_installed_and_answers_help(workspace: Workspace, help_ru
     # the script runs the environment's interpreter (the one colcon built with)
     assert exe.read_text(encoding="utf-8").splitlines()[0].startswith("#!"), exe
     code, output = help_runs[name]
-    assert code is not None, f"{name} --help did not exit within {HELP_TIMEOUT} s (does it spin instead of parsing --help?):\n{output}"
+    assert code is not None, (
+        f"{name} --help did not exit within {HELP_TIMEOUT} s (does it spin instead of parsing --help?):\n{output}"
+    )
     assert code == 0, f"{name} --help exited with {code}:\n{output[-3000:]}"
     assert output.strip(), f"{name} --help printed nothing"
     assert "Traceback" not in output, output

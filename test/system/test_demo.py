@@ -25,7 +25,6 @@ import sys
 from pathlib import Path
 
 import psutil
-
 from conftest import DOMAIN_ID, REPO, executable
 
 README_BOUNDS = {
@@ -43,7 +42,7 @@ def _our_children() -> set[int]:
 def test_run_demo_drives_the_step_path_and_reports_metrics_within_readme_bounds(tmp_path: Path) -> None:
     before = _our_children()
     out = tmp_path / "demo"
-    demo = subprocess.Popen(  # noqa: S603
+    demo = subprocess.Popen(
         [executable("run_demo"), "--out", str(out), "--domain-id", str(DOMAIN_ID)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -78,7 +77,7 @@ def test_run_demo_drives_the_step_path_and_reports_metrics_within_readme_bounds(
 
 
 def test_run_demo_rejects_bad_options_with_a_clear_message(tmp_path: Path) -> None:
-    proc = subprocess.run(  # noqa: S603
+    proc = subprocess.run(
         [executable("run_demo"), "--out", str(tmp_path), "--params", str(tmp_path / "missing.yaml")],
         capture_output=True,
         text=True,
@@ -102,7 +101,7 @@ def _setup_copy(tmp_path: Path) -> Path:
 def test_setup_without_python_says_what_is_missing(tmp_path: Path) -> None:
     root = _setup_copy(tmp_path)
     env = {**os.environ, "PYTHON": str(tmp_path / "no-such-python3")}
-    proc = subprocess.run(  # noqa: S603
+    proc = subprocess.run(
         ["bash", str(root / "scripts" / "setup.sh")], capture_output=True, text=True, env=env, timeout=60, check=False
     )
     assert proc.returncode == 2
@@ -120,14 +119,14 @@ def test_setup_with_a_broken_environment_says_how_to_fix_it(tmp_path: Path) -> N
     fake.chmod(0o755)
     digest = subprocess.run(
         "cat requirements.txt setup.py | sha256sum | cut -d' ' -f1",
-        shell=True,  # noqa: S602
+        shell=True,
         cwd=root,
         capture_output=True,
         text=True,
         check=True,
     ).stdout.strip()
     (root / ".venv" / ".asoc_ugv_installed").write_text(digest + "\n")
-    proc = subprocess.run(  # noqa: S603
+    proc = subprocess.run(
         ["bash", str(root / "scripts" / "setup.sh")], capture_output=True, text=True, timeout=60, check=False
     )
     assert proc.returncode == 3
@@ -138,10 +137,10 @@ def test_run_demo_stopped_by_sigterm_leaves_no_process_behind(tmp_path: Path) ->
     # A user's Ctrl-C or a CI timeout must not leave a simulator, controller or recorder
     # running on the domain (they are in sessions of their own, so the signal to run_demo
     # does not reach them by itself).
-    import signal  # noqa: PLC0415
-    import time  # noqa: PLC0415
+    import signal
+    import time
 
-    demo = subprocess.Popen(  # noqa: S603
+    demo = subprocess.Popen(
         [executable("run_demo"), "--out", str(tmp_path / "demo"), "--domain-id", str(DOMAIN_ID)],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,

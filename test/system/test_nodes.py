@@ -51,9 +51,9 @@ from asoc_ugv_control.send_path import timed_stamps
 from asoc_ugv_control.shapes import make_path
 from asoc_ugv_control.trajectory import Trajectory
 from asoc_ugv_sim.conversions import path_to_poses, poses_to_path, quaternion_to_yaw, yaw_to_quaternion
+from asoc_ugv_sim.interface import joint_names
 from asoc_ugv_sim.model import AsocModel, wrap_angle
 from asoc_ugv_sim.params import load_vehicle_params
-from asoc_ugv_sim.interface import joint_names
 
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 DEEP = QoSProfile(depth=20000, reliability=ReliabilityPolicy.RELIABLE)  # holds a whole lock-step run
@@ -63,7 +63,7 @@ ROS = ["--ros-args", "--params-file", str(CONFIG)]
 
 
 def node(name: str, *params: str) -> list[str]:
-    """argv of a node with the params file and node-qualified overrides (``-p simulator:x:=1``).
+    """Argv of a node with the params file and node-qualified overrides (``-p simulator:x:=1``).
 
     Node-qualified, because a plain ``-p x:=1`` is a wildcard override and rcl lets a section
     of the params file named after the node win over it.
@@ -247,7 +247,8 @@ def run_lockstep(processes: Processes, observer: Callable[[str], Observer], tag:
 def step_trajectory() -> Trajectory:
     """The step path as the controller builds it: through the same Path conversions as send_path
     and the controller (yaw via quaternion, stamps in integer nanoseconds) and with the same
-    trajectory options as the controller's parameters."""
+    trajectory options as the controller's parameters.
+    """
     poses = make_path("step", size=STEP["size"], steps=STEP["steps"])
     stamps = timed_stamps(poses, STEP["speed"], 1.0)
     msg = poses_to_path(poses, stamps, "odom", 1_234_567_890_123, Path, PoseStamped)
@@ -308,7 +309,9 @@ def test_lockstep_step_path_completes_matches_offline_and_repeats(processes: Pro
     common = sorted(in_a & in_b)
     assert len(common) >= 0.95 * max(len(in_a), len(in_b)), (len(common), len(in_a), len(in_b))
     mismatched = [s for s in common if sa[s] != sb[s]]
-    assert not mismatched, f"{len(mismatched)} states differ between two lock-step runs, first at t = {mismatched[0] * 1e-9}"
+    assert not mismatched, (
+        f"{len(mismatched)} states differ between two lock-step runs, first at t = {mismatched[0] * 1e-9}"
+    )
 
     # Offline oracle: the same loop without ROS. The only differences are round-off in the
     # message conversions (yaw -> quaternion -> yaw, twist to base_link and back, swivel angle
@@ -524,7 +527,9 @@ def test_controller_stale_odometry_rejections_and_empty_path(processes: Processe
         assert wait(lambda: obs.last("/controller/status") == "stale_odometry", 10.0), obs.last("/controller/status")
         time.sleep(0.1)
         assert obs.last("/wheel_torque_controller/commands") == [0.0] * (2 * N)
-        assert wait_until(lambda: "zero torque: odometry or joint states" in processes.log("controller"), 10.0), processes.log("controller")[-2000:]
+        assert wait_until(lambda: "zero torque: odometry or joint states" in processes.log("controller"), 10.0), (
+            processes.log("controller")[-2000:]
+        )
 
         # It comes back, 0.4 m along. The path was aborted when the state went stale (its
         # reference ran on without the vehicle): the controller holds where the vehicle is
@@ -534,7 +539,9 @@ def test_controller_stale_odometry_rejections_and_empty_path(processes: Processe
         feeder = threading.Thread(target=feed, daemon=True)
         feeder.start()
         assert wait(lambda: obs.last("/controller/status") == "idle", 10.0), obs.last("/controller/status")
-        assert wait_until(lambda: "path aborted" in processes.log("controller"), 10.0), processes.log("controller")[-2000:]
+        assert wait_until(lambda: "path aborted" in processes.log("controller"), 10.0), processes.log("controller")[
+            -2000:
+        ]
         path_pub.publish(_path_msg("odom", []))
         assert wait(lambda: obs.last("/controller/status") == "idle", 10.0), obs.last("/controller/status")
         time.sleep(0.2)
@@ -553,7 +560,9 @@ def test_controller_stale_odometry_rejections_and_empty_path(processes: Processe
         assert wait(lambda: any(r[4] > 0.0 for r in obs.get("/controller/reference")), 10.0)
         first_ref = next(r for r in obs.get("/controller/reference") if r[4] > 0.0)
         assert 0.4 <= first_ref[1] < 0.5, first_ref  # moving on from where the vehicle is
-        assert wait_until(lambda: "prepending the current pose" in processes.log("controller"), 10.0), processes.log("controller")[-2000:]
+        assert wait_until(lambda: "prepending the current pose" in processes.log("controller"), 10.0), processes.log(
+            "controller"
+        )[-2000:]
     finally:
         feeding.clear()
         feeder.join(timeout=5.0)

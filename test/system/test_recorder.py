@@ -124,7 +124,13 @@ node.destroy_node()
 rclpy.shutdown()
 '''
 
-SYSTEM_TOPICS = ("/odom", "/joint_states", "/wheel_torque_controller/commands", "/controller/tracking_error", "/controller/status")
+SYSTEM_TOPICS = (
+    "/odom",
+    "/joint_states",
+    "/wheel_torque_controller/commands",
+    "/controller/tracking_error",
+    "/controller/status",
+)
 
 
 def _publisher(
@@ -184,7 +190,9 @@ def _check_content(msgs: dict[str, list[Any]], sent: dict[str, int]) -> None:
     assert list(msgs["/joint_states"][7].name) == [f"caster{k}_swivel_joint" for k in range(4)]
     assert list(msgs["/joint_states"][7].position) == pytest.approx([7e-3 + k for k in range(4)])
     m = sent["/wheel_torque_controller/commands"]
-    assert [list(x.data) for x in msgs["/wheel_torque_controller/commands"]] == [[float(i) + k / 8 for k in range(8)] for i in range(m)]
+    assert [list(x.data) for x in msgs["/wheel_torque_controller/commands"]] == [
+        [float(i) + k / 8 for k in range(8)] for i in range(m)
+    ]
     assert [x.data for x in msgs["/controller/status"]] == ["idle", "tracking", "complete"]
 
 
@@ -201,7 +209,17 @@ def test_live_recording_round_trip(processes: Processes, tmp_path: Path, compres
     t_begin_ns = time.time_ns()
     processes.start(
         "recorder",
-        [executable("recorder"), "-o", str(bag), "--compression", compression, "--meta", "controller=test", "--status-period", "0"],
+        [
+            executable("recorder"),
+            "-o",
+            str(bag),
+            "--compression",
+            compression,
+            "--meta",
+            "controller=test",
+            "--status-period",
+            "0",
+        ],
     )
     pub, sent_file = _publisher(processes, tmp_path, duration=2.0)
     assert _wait_exit(pub, 90) == 0, processes.log("publisher")
@@ -257,7 +275,17 @@ def test_sigkill_leaves_a_recoverable_bag_within_the_flush_bound(processes: Proc
     bag = tmp_path / "bag"
     rec = processes.start(
         "recorder",
-        [executable("recorder"), "-o", str(bag), "/odom", "/wheel_torque_controller/commands", "--flush-period", "0.2", "--status-period", "0"],
+        [
+            executable("recorder"),
+            "-o",
+            str(bag),
+            "/odom",
+            "/wheel_torque_controller/commands",
+            "--flush-period",
+            "0.2",
+            "--status-period",
+            "0",
+        ],
     )
     recorded = ("/odom", "/wheel_torque_controller/commands")
     pub, sent_file = _publisher(processes, tmp_path, duration=4.0, ack_timeout=0.5, wait_for=recorded)
@@ -271,7 +299,9 @@ def test_sigkill_leaves_a_recoverable_bag_within_the_flush_bound(processes: Proc
 
     with pytest.raises(BagTruncatedError, match="recorder --recover"):
         BagReader(bag).open()
-    result = subprocess.run([executable("recorder"), "--recover", str(bag)], capture_output=True, text=True, timeout=60, check=False)  # noqa: S603
+    result = subprocess.run(
+        [executable("recorder"), "--recover", str(bag)], capture_output=True, text=True, timeout=60, check=False
+    )
     assert result.returncode == 0, result.stderr
     assert "recovered" in result.stdout
 
@@ -304,10 +334,13 @@ def test_refuses_to_overwrite_an_existing_bag(processes: Processes, tmp_path: Pa
 
 def test_help_and_bad_parameter(processes: Processes) -> None:
     for name in ("recorder", "replay"):
-        result = subprocess.run([executable(name), "--help"], capture_output=True, text=True, timeout=30, check=False)  # noqa: S603
+        result = subprocess.run([executable(name), "--help"], capture_output=True, text=True, timeout=30, check=False)
         assert result.returncode == 0
         assert result.stdout.startswith(f"usage: {name}")
-    rec = processes.start("bad", [executable("recorder"), "-o", "/tmp/never_created_bag", "--compression", "none", "--flush-period", "0.001"])  # noqa: S108
+    rec = processes.start(
+        "bad",
+        [executable("recorder"), "-o", "/tmp/never_created_bag", "--compression", "none", "--flush-period", "0.001"],
+    )  # noqa: S108
     assert _wait_exit(rec, 30) == 2
     assert "flush_period" in processes.log("bad")
     assert wait_until(lambda: not Path("/tmp/never_created_bag").exists(), 1.0)  # noqa: S108

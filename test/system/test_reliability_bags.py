@@ -40,8 +40,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import Processes, executable
-from std_msgs.msg import Float64MultiArray
 from reliability_common import Probe, wait
+from std_msgs.msg import Float64MultiArray
 
 from asoc_ugv_sim.bag import BagReader, BagWriter
 from asoc_ugv_sim.bag.views import read_float64_arrays
@@ -66,7 +66,7 @@ def _mount(target: Path, options: str) -> bool:
     """Mount a tmpfs on ``target``; False if not permitted here."""
     if os.geteuid() != 0 or shutil.which("mount") is None:
         return False
-    r = subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(target)],  # noqa: S603, S607
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(target)],
                        capture_output=True, check=False, timeout=20)
     return r.returncode == 0
 
@@ -79,7 +79,7 @@ def _tmpfs(target: Path, options: str) -> Iterator[bool]:
         yield mounted
     finally:
         if mounted:
-            subprocess.run(["umount", "-l", str(target)], check=False, timeout=20)  # noqa: S603, S607
+            subprocess.run(["umount", "-l", str(target)], check=False, timeout=20)
 
 
 def _wait_exit(proc: subprocess.Popen[bytes], timeout: float) -> int | None:
@@ -147,8 +147,22 @@ def _record_until_full(processes: Processes, tmp_path: Path, out_dir: Path, pref
             pub.publish(msg)
             sent.append(time.monotonic())
 
-        rec = processes.start("recorder", [*prefix, executable("recorder"), "-o", str(bag), "/bulk", "--compression", "none",
-                                           "--flush-period", str(FLUSH_PERIOD), "--status-period", "0"])
+        rec = processes.start(
+            "recorder",
+            [
+                *prefix,
+                executable("recorder"),
+                "-o",
+                str(bag),
+                "/bulk",
+                "--compression",
+                "none",
+                "--flush-period",
+                str(FLUSH_PERIOD),
+                "--status-period",
+                "0",
+            ],
+        )
         probe.timer(1.0 / RATE, tick)
         # 2 MiB at 800 KiB/s is about 2.6 s once the recorder subscribes
         wait(lambda: rec.poll() is not None, 30.0, period=0.05)
@@ -157,7 +171,9 @@ def _record_until_full(processes: Processes, tmp_path: Path, out_dir: Path, pref
     return code, processes.log("recorder"), bag, np.array(sent), t_end
 
 
-def _check_full_disk(code: int | None, log: str, bag: Path, sent: np.ndarray, t_end: float, tmp_path: Path, why: str) -> None:
+def _check_full_disk(
+    code: int | None, log: str, bag: Path, sent: np.ndarray, t_end: float, tmp_path: Path, why: str
+) -> None:
     print(f"full disk: recorder exit {code} after {len(sent)} messages sent; last line: "
           f"{log.strip().splitlines()[-1] if log.strip() else ''}")
     assert len(sent) > 100  # recording ran before the limit was hit
@@ -167,7 +183,7 @@ def _check_full_disk(code: int | None, log: str, bag: Path, sent: np.ndarray, t_
     # recover it as documented, and find an unbroken prefix of the stream.
     copy = tmp_path / "copied_bag"
     shutil.copytree(bag, copy)
-    r = subprocess.run([executable("recorder"), "--recover", str(copy)], capture_output=True, text=True,  # noqa: S603
+    r = subprocess.run([executable("recorder"), "--recover", str(copy)], capture_output=True, text=True,
                        timeout=60, check=False)
     assert r.returncode == 0, r.stdout + r.stderr
     with BagReader(copy) as reader:
@@ -180,7 +196,9 @@ def _check_full_disk(code: int | None, log: str, bag: Path, sent: np.ndarray, t_
     print(f"full disk: {n} messages recovered of {len(sent)} sent ({LIMIT // (8 * PAYLOAD)} fit in {LIMIT} bytes)")
     assert n >= 0.8 * LIMIT / (8 * PAYLOAD) - RATE * FLUSH_PERIOD, n
     # and the recorder said what happened, in one message, not a traceback
-    assert why in log.lower() or {"disk full": "no space left", "file too large": "file too large"}[why] in log.lower(), log
+    assert (
+        why in log.lower() or {"disk full": "no space left", "file too large": "file too large"}[why] in log.lower()
+    ), log
     assert str(bag) in log, log
     assert "Traceback" not in log, log
 
@@ -214,7 +232,9 @@ def test_full_disk_by_file_size_limit(processes: Processes, tmp_path: Path) -> N
         ("no_messages", "no messages"),
     ],
 )
-def test_replay_of_a_bad_bag_exits_1_naming_the_problem(processes: Processes, tmp_path: Path, case: str, expected: str) -> None:
+def test_replay_of_a_bad_bag_exits_1_naming_the_problem(
+    processes: Processes, tmp_path: Path, case: str, expected: str
+) -> None:
     bag = tmp_path / "bag"
     if case == "empty_file":
         bag = tmp_path / "empty.mcap"

@@ -27,10 +27,10 @@ import pytest
 from conftest import CONFIG, Processes, executable
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
+from reliability_common import Probe, diagnostic_values, wait
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
-from reliability_common import Probe, diagnostic_values, wait
 
 N_CASTERS = 4
 TORQUE_LIMIT = 100.0  # [N m] the simulator's default torque_limit
@@ -122,7 +122,11 @@ def _is_brake(effort: np.ndarray, omega: np.ndarray) -> bool:
     after it, so the unsaturated part matches to the speed change of one step.
     """
     expected = np.clip(-BRAKE_GAIN * np.where(np.abs(omega) < 1e-3, 0.0, omega), -BRAKE_TORQUE, BRAKE_TORQUE)
-    return bool(np.any(effort)) and bool(np.all(np.abs(effort - expected) < 0.05)) and bool(np.all(np.abs(effort) <= BRAKE_TORQUE))
+    return (
+        bool(np.any(effort))
+        and bool(np.all(np.abs(effort - expected) < 0.05))
+        and bool(np.all(np.abs(effort) <= BRAKE_TORQUE))
+    )
 
 
 @pytest.fixture(scope="module")
@@ -134,8 +138,11 @@ def sim(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Sim]:
                                   "-p", "diagnostics_period:=0.2"])
         joints = probe.record(JointState, "/joint_states",
                               keep=lambda m: (list(m.effort)[N_CASTERS:], list(m.velocity)[N_CASTERS:]))
-        odom = probe.record(Odometry, "/odom", keep=lambda m: (m.pose.pose.position.x,
-                                                             math.hypot(m.twist.twist.linear.x, m.twist.twist.linear.y)))
+        odom = probe.record(
+            Odometry,
+            "/odom",
+            keep=lambda m: (m.pose.pose.position.x, math.hypot(m.twist.twist.linear.x, m.twist.twist.linear.y)),
+        )
         diag = probe.record(DiagnosticArray, "/diagnostics",
                             keep=lambda m: m if diagnostic_values(m, "physics") is not None else None)
         pub = probe.publisher(Float64MultiArray, "/wheel_torque_controller/commands")

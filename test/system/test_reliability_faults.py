@@ -34,9 +34,9 @@ from conftest import CONFIG, Processes, executable
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
 from nav_msgs.msg import Path as PathMsg
+from reliability_common import LATCHED, Probe, diagnostic_values, make_path, wait
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
-from reliability_common import LATCHED, Probe, diagnostic_values, make_path, wait
 
 from asoc_ugv_sim.bag import BagReader, BagTruncatedError
 from asoc_ugv_sim.bag.views import read_odometry
@@ -121,7 +121,9 @@ def test_simulator_killed_controller_goes_stale_then_resumes_on_a_new_path(proce
         odom = probe.record(Odometry, "/odom", keep=_odom_sample)
         cmds = probe.record(Float64MultiArray, "/wheel_torque_controller/commands", keep=lambda m: list(m.data))
         status = probe.record(String, "/controller/status", LATCHED, keep=lambda m: m.data)
-        stale_ticks = probe.record(DiagnosticArray, "/diagnostics", keep=lambda m: (diagnostic_values(m, "control") or {}).get("stale_ticks"))
+        stale_ticks = probe.record(
+            DiagnosticArray, "/diagnostics", keep=lambda m: (diagnostic_values(m, "control") or {}).get("stale_ticks")
+        )
         pub = probe.publisher(PathMsg, "/path", LATCHED)
         assert wait(lambda: pub.get_subscription_count() > 0 and len(odom) > 10, 60.0), processes.dump_logs()
         pub.publish(_line(20.0, 1.0))
@@ -132,14 +134,19 @@ def test_simulator_killed_controller_goes_stale_then_resumes_on_a_new_path(proce
         kill_ns = time.time_ns()
         sim.send_signal(signal.SIGKILL)
         assert sim.wait(timeout=10) == -signal.SIGKILL
-        assert wait(lambda: status.last() == "stale_odometry", 5.0), (status.messages, processes.log("controller")[-1500:])
+        assert wait(lambda: status.last() == "stale_odometry", 5.0), (
+            status.messages,
+            processes.log("controller")[-1500:],
+        )
         stale_after = next((t - kill_ns) * 1e-9 for t, st in status.received_after(kill_ns) if st == "stale_odometry")
         assert wait(lambda: cmds.last() is not None and not np.any(cmds.last()), 2.0)
         zero_after = next((t - kill_ns) * 1e-9 for t, c in cmds.received_after(kill_ns) if not np.any(c))
         time.sleep(0.5)
         assert all(not np.any(c) for c in cmds.since(t_kill + zero_after + 0.05))  # zero from then on
         assert processes.get("controller").proc.poll() is None
-        assert wait(lambda: "zero torque: odometry or joint states" in processes.log("controller"), 10.0), processes.log("controller")[-2000:]
+        assert wait(lambda: "zero torque: odometry or joint states" in processes.log("controller"), 10.0), (
+            processes.log("controller")[-2000:]
+        )
         print(f"simulator SIGKILL: controller stale after {stale_after * 1e3:.0f} ms, zero torque after "
               f"{zero_after * 1e3:.0f} ms (odom_timeout {ODOM_TIMEOUT * 1e3:.0f} ms)")
         # the same bound as for the simulator: timeout, one control period, delivery, the probe
@@ -162,8 +169,10 @@ def test_simulator_killed_controller_goes_stale_then_resumes_on_a_new_path(proce
         peak_back = float(np.abs(back).max()) if len(back) else 0.0
         status_back = status.last()
         moved_back = math.hypot(odom.last()[1], odom.last()[2])
-        print(f"simulator back: status {status_back!r}, {t_up - t_back:.1f} s after its start and 1 s later: peak |tau| {peak_back:.2f} N m, "
-              f"vehicle moved {moved_back:.3f} m without a new path")
+        print(
+            f"simulator back: status {status_back!r}, {t_up - t_back:.1f} s after its start and 1 s later: peak |tau| {peak_back:.2f} N m, "
+            f"vehicle moved {moved_back:.3f} m without a new path"
+        )
         # A new path from where the vehicle is now: control resumes on it.
         x_now, y_now = odom.last()[1], odom.last()[2]
         t_new = time.monotonic()
@@ -188,7 +197,9 @@ def test_simulator_killed_controller_goes_stale_then_resumes_on_a_new_path(proce
         assert moved_back < 0.01, moved_back
 
 
-def test_recorder_killed_mid_run_loses_at_most_the_last_flush_and_recovers(processes: Processes, tmp_path: Path) -> None:
+def test_recorder_killed_mid_run_loses_at_most_the_last_flush_and_recovers(
+    processes: Processes, tmp_path: Path
+) -> None:
     """Lock-step system with the recorder; SIGKILL the recorder while the vehicle drives.
 
     Bound (docs/bags.md): everything received more than flush_period before the kill is
@@ -202,12 +213,16 @@ def test_recorder_killed_mid_run_loses_at_most_the_last_flush_and_recovers(proce
     _sim(processes, "simulator", "-p", "time_mode:=lockstep")
     _ctl(processes, "controller", "-p", "lockstep:=true", "-p", "use_sim_time:=true")
     with Probe("kill_recorder_probe") as probe:
-        odom = probe.record(Odometry, "/odom", keep=lambda m: m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec)
+        odom = probe.record(
+            Odometry, "/odom", keep=lambda m: m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+        )
         status = probe.record(String, "/controller/status", LATCHED, keep=lambda m: m.data)
         processes.start("recorder", [executable("recorder"), "-o", str(bag), "--flush-period", str(FLUSH_PERIOD),
                                      "--status-period", "0", "/odom", "/wheel_torque_controller/commands"])
         assert processes.wait_for_log("recorder", "recording /odom", 60), processes.log("recorder")
-        assert processes.wait_for_log("recorder", "recording /wheel_torque_controller/commands", 60), processes.log("recorder")
+        assert processes.wait_for_log("recorder", "recording /wheel_torque_controller/commands", 60), processes.log(
+            "recorder"
+        )
         pub = probe.publisher(PathMsg, "/path", LATCHED)
         assert wait(lambda: pub.get_subscription_count() > 0, 60.0)
         # The subscription is matched some time after it is created; the waiting simulator
@@ -236,7 +251,9 @@ def test_recorder_killed_mid_run_loses_at_most_the_last_flush_and_recovers(proce
         raise AssertionError("a killed recorder's bag opened as complete")
     except BagTruncatedError as exc:
         assert "recorder --recover" in str(exc)
-    r = subprocess.run([executable("recorder"), "--recover", str(bag)], capture_output=True, text=True, timeout=60, check=False)  # noqa: S603
+    r = subprocess.run(
+        [executable("recorder"), "--recover", str(bag)], capture_output=True, text=True, timeout=60, check=False
+    )
     assert r.returncode == 0, r.stdout + r.stderr
     with BagReader(bag) as reader:
         stamps = read_odometry(reader).stamp_ns

@@ -119,8 +119,10 @@ def test_two_domains_do_not_see_each_other(processes: Processes, tmp_path: Path)
         assert obs.wait(timeout=60) == 0, processes.log("foreign_observer")
 
     foreign = json.loads(seen_by_foreign.read_text())
-    print(f"domain {DOMAIN_ID} (ours) sees {len(topics_here)} topics, /odom from {odom_pubs_here}; "
-          f"domain {foreign_domain} (foreign) sees {len(foreign['topics'])} topics, /odom from {foreign['odom_publishers']}")
+    print(
+        f"domain {DOMAIN_ID} (ours) sees {len(topics_here)} topics, /odom from {odom_pubs_here}; "
+        f"domain {foreign_domain} (foreign) sees {len(foreign['topics'])} topics, /odom from {foreign['odom_publishers']}"
+    )
     # the foreign side discovered its own publisher, so its view is a real one
     assert foreign["seen_marker"], foreign
     assert FOREIGN_NODE in foreign["nodes"]

@@ -22,8 +22,8 @@ import numpy as np
 import pytest
 from conftest import CONFIG, Processes, executable
 from nav_msgs.msg import Path as PathMsg
-from std_msgs.msg import Float64MultiArray, String
 from reliability_common import LATCHED, FakeVehicle, Probe, joint_names, make_path, wait
+from std_msgs.msg import Float64MultiArray, String
 
 N_CASTERS = 4
 ODOM_TIMEOUT = 0.25  # [s] the controller's default odom_timeout
@@ -130,7 +130,9 @@ def test_controller_without_odometry_commands_zero_torque(processes: Processes) 
         time.sleep(0.5)
         cmds = np.array(commands.since(t))
         assert len(cmds) > 20 and np.all(cmds == 0.0)
-        assert wait(lambda: "zero torque: no odometry or joint states yet" in processes.log("controller"), 10.0), processes.log("controller")[-2000:]
+        assert wait(lambda: "zero torque: no odometry or joint states yet" in processes.log("controller"), 10.0), (
+            processes.log("controller")[-2000:]
+        )
 
 
 def test_stale_odometry_means_zero_torque_and_stale_status(ctl: Ctl) -> None:

@@ -66,7 +66,9 @@ def _params_file(tmp: Path, case: str) -> Path:
 
 
 @pytest.fixture(scope="module")
-def outcomes(tmp_path_factory: pytest.TempPathFactory, ros_env_module: dict[str, str]) -> dict[tuple[str, str], tuple[int | None, str, float, str]]:
+def outcomes(
+    tmp_path_factory: pytest.TempPathFactory, ros_env_module: dict[str, str]
+) -> dict[tuple[str, str], tuple[int | None, str, float, str]]:
     """(case, node) -> (exit code, or None if it started up or still runs after 30 s; output; seconds; params file)."""
     tmp = tmp_path_factory.mktemp("params")
     procs = {}
@@ -75,7 +77,7 @@ def outcomes(tmp_path_factory: pytest.TempPathFactory, ros_env_module: dict[str,
         for node in NODES:
             log = tmp / f"{case}_{node}.log"
             with log.open("wb") as handle:
-                procs[(case, node)] = (subprocess.Popen(  # noqa: S603
+                procs[(case, node)] = (subprocess.Popen(
                     [executable(node), "--ros-args", "--params-file", str(path)],
                     stdout=handle, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=ros_env_module,
                     start_new_session=True,
@@ -110,7 +112,7 @@ def outcomes(tmp_path_factory: pytest.TempPathFactory, ros_env_module: dict[str,
 
 @pytest.fixture(scope="module")
 def ros_env_module() -> dict[str, str]:
-    import os  # noqa: PLC0415
+    import os
 
     env = dict(os.environ)
     env["PYTHONUNBUFFERED"] = "1"

@@ -30,8 +30,8 @@ import pytest
 from conftest import CONFIG, Processes, executable
 from nav_msgs.msg import Odometry
 from nav_msgs.msg import Path as PathMsg
-from std_msgs.msg import Float64MultiArray, String
 from reliability_common import LATCHED, FakeVehicle, Probe, make_path, wait, yaw_of
+from std_msgs.msg import Float64MultiArray, String
 
 COMMAND_RATE = 200.0  # [Hz] the controller's default control_rate
 COMMAND_TIMEOUT = 0.25  # [s] the simulator's default command_timeout
@@ -70,7 +70,7 @@ class System:
         self.path_pub.publish(msg)
         return t
 
-    def wait_status(self, t: float, predicate, timeout: float = 10.0) -> str | None:  # noqa: ANN001
+    def wait_status(self, t: float, predicate, timeout: float = 10.0) -> str | None:
         found: list[str] = []
 
         def check() -> bool:
@@ -366,7 +366,7 @@ def test_path_of_100000_poses_does_not_stall_the_control_loop(system: System, tm
         if v0 < b_ns and v1 > a_ns:
             witness_s = max(witness_s, (min(b_ns, v1) - max(a_ns, v0)) * 1e-9)
     own_s = (b_ns - a_ns) * 1e-9 - max(dds_s, witness_s)
-    if blocked or witness_s > 0.05:  # noqa: PLR2004
+    if blocked or witness_s > 0.05:
         print(f"100k path: largest command gap {(b_ns - a_ns) * 1e-6:.0f} ms, of which blocked in the controller's "
               f"DDS write {dds_s * 1e3:.0f} ms, the vehicle's own publications paused {witness_s * 1e3:.0f} ms")
     assert own_s < COMMAND_TIMEOUT, (

@@ -36,8 +36,8 @@ import numpy as np
 import psutil
 from conftest import CONFIG, Processes, executable
 from diagnostic_msgs.msg import DiagnosticArray
-from std_msgs.msg import String
 from reliability_common import LATCHED, Probe, diagnostic_values, wait
+from std_msgs.msg import String
 
 from asoc_ugv_control.shapes import make_path as shape_path
 from asoc_ugv_sim.bag import BagReader

@@ -32,7 +32,7 @@ T0_NS = 1_750_000_000_000_000_000
 SPACING_NS = 20_000_000  # recorded /odom spacing [ns]
 N = 100
 
-SUBSCRIBER = r'''
+SUBSCRIBER = r"""
 import faulthandler, json, sys, time
 import rclpy
 from rclpy.node import Node
@@ -70,23 +70,31 @@ print("done", len(got["odom"]), flush=True)
 faulthandler.dump_traceback_later(15, exit=True)
 node.destroy_node()
 rclpy.shutdown()
-'''
+"""
 
 
 def _write_bag(path: Path) -> None:
     with BagWriter(path) as bag:
-        bag.add_topic("/controller/status", "std_msgs/msg/String", qos=[make_qos(durability="transient_local", depth=1)])
+        bag.add_topic(
+            "/controller/status", "std_msgs/msg/String", qos=[make_qos(durability="transient_local", depth=1)]
+        )
         bag.add_topic("/odom", "nav_msgs/msg/Odometry", qos=[make_qos()])
         bag.write("/controller/status", T0_NS - 1_000_000, string_cdr("tracking"))
         for k in range(N):
-            bag.write("/odom", T0_NS + k * SPACING_NS, odometry_cdr(k * SPACING_NS, (float(k), 0.0, 0.0), (1.0, 0.0, 0.0)))
+            bag.write(
+                "/odom", T0_NS + k * SPACING_NS, odometry_cdr(k * SPACING_NS, (float(k), 0.0, 0.0), (1.0, 0.0, 0.0))
+            )
 
 
-def _subscriber(processes: Processes, tmp_path: Path, odom_topic: str, need: int, want_late: bool) -> tuple[subprocess.Popen[bytes], Path]:
+def _subscriber(
+    processes: Processes, tmp_path: Path, odom_topic: str, need: int, want_late: bool
+) -> tuple[subprocess.Popen[bytes], Path]:
     script = tmp_path / "subscriber.py"
     script.write_text(SUBSCRIBER)
     out = tmp_path / "received.json"
-    proc = processes.start("subscriber", [sys.executable, str(script), str(out), odom_topic, str(need), "1" if want_late else "0"])
+    proc = processes.start(
+        "subscriber", [sys.executable, str(script), str(out), odom_topic, str(need), "1" if want_late else "0"]
+    )
     assert processes.wait_for_log("subscriber", "ready", 60), processes.log("subscriber")
     return proc, out
 
@@ -107,7 +115,9 @@ def test_replay_timing_order_qos_and_clock(processes: Processes, tmp_path: Path)
     bag = tmp_path / "bag"
     _write_bag(bag)
     _, out = _subscriber(processes, tmp_path, "/odom", N, want_late=True)
-    rep = processes.start("replay", [executable("replay"), str(bag), "--rate", "2", "--wait-for-subscribers", "--wait-timeout", "30"])
+    rep = processes.start(
+        "replay", [executable("replay"), str(bag), "--rate", "2", "--wait-for-subscribers", "--wait-timeout", "30"]
+    )
     assert _wait(rep, 90) == 0, processes.log("replay")
     assert f"replay finished: {N + 1} messages published" in processes.log("replay")
     assert _wait_done(processes, 60), processes.log("subscriber")
@@ -151,8 +161,24 @@ def test_replay_filter_remap_offset_loop(processes: Processes, tmp_path: Path) -
     _, out = _subscriber(processes, tmp_path, "/odom_replayed", need, want_late=False)
     rep = processes.start(
         "replay",
-        [executable("replay"), str(bag), "--topics", "/odom", "--remap", "/odom:=/odom_replayed", "--start", "1.0", "--loop", "--rate", "4",
-         "--wait-for-subscribers", "--wait-timeout", "30", "--clock-rate", "0"],
+        [
+            executable("replay"),
+            str(bag),
+            "--topics",
+            "/odom",
+            "--remap",
+            "/odom:=/odom_replayed",
+            "--start",
+            "1.0",
+            "--loop",
+            "--rate",
+            "4",
+            "--wait-for-subscribers",
+            "--wait-timeout",
+            "30",
+            "--clock-rate",
+            "0",
+        ],
     )
     assert _wait_done(processes, 90), processes.log("subscriber")
     assert rep.poll() is None  # looping: still running

@@ -94,7 +94,9 @@ def synthetic_run(e: float = 0.05, dip: float = 0.6, heading: float = 0.1, ramp:
     }
 
 
-def write_synthetic_bag(path: Path, run: dict[str, np.ndarray], *, custom: dict[str, str] | None = None, skip: tuple[str, ...] = ()) -> None:
+def write_synthetic_bag(
+    path: Path, run: dict[str, np.ndarray], *, custom: dict[str, str] | None = None, skip: tuple[str, ...] = ()
+) -> None:
     """Write the run as the system would have recorded it (topics, types, QoS of docs/ros_interface.md)."""
     vol, latched = make_qos(), make_qos(durability="transient_local", depth=1)
     topics = {
@@ -105,7 +107,9 @@ def write_synthetic_bag(path: Path, run: dict[str, np.ndarray], *, custom: dict[
         "/wheel_torque_controller/commands": ("std_msgs/msg/Float64MultiArray", vol),
         "/controller/status": ("std_msgs/msg/String", latched),
     }
-    names = [f"caster{k}_swivel_joint" for k in range(4)] + [f"caster{k}_{s}_wheel_joint" for k in range(4) for s in ("right", "left")]
+    names = [f"caster{k}_swivel_joint" for k in range(4)] + [
+        f"caster{k}_{s}_wheel_joint" for k in range(4) for s in ("right", "left")
+    ]
     with BagWriter(path, compression="zstd", custom_data={"torque_limit": str(LIMIT), **(custom or {})}) as bag:
         for topic, (msgtype, qos) in topics.items():
             if topic not in skip:
@@ -127,7 +131,13 @@ def write_synthetic_bag(path: Path, run: dict[str, np.ndarray], *, custom: dict[
             vx, vy = run["vel"][k]
             body = (c * vx + s * vy, -s * vx + c * vy, 0.0)  # inertial -> body: R(-yaw)
             put("/odom", log, odometry_cdr(stamp, (*run["pos"][k], yaw), body))
-            put("/controller/reference", log + 1000, odometry_cdr(stamp, (*run["pos_d"][k], 0.0), (*run["vel_d"][k], 0.0), child_frame_id="base_link_desired"))
+            put(
+                "/controller/reference",
+                log + 1000,
+                odometry_cdr(
+                    stamp, (*run["pos_d"][k], 0.0), (*run["vel_d"][k], 0.0), child_frame_id="base_link_desired"
+                ),
+            )
             err = run["pos"][k] - run["pos_d"][k]
             put("/controller/tracking_error", log + 2000, vector3_stamped_cdr(stamp, (err[0], err[1], yaw)))
             swivel = _wrap(run["alpha"][k] - yaw)
@@ -201,12 +211,26 @@ def test_desired_speed_defaults_to_reference_peak(synthetic: tuple[Path, dict[st
     assert result.label == "inverse_dynamics"  # from the bag's metadata
 
 
-def test_cli_two_bags_table_json_plots(tmp_path: Path, synthetic: tuple[Path, dict[str, np.ndarray]], capsys: pytest.CaptureFixture[str]) -> None:
+def test_cli_two_bags_table_json_plots(
+    tmp_path: Path, synthetic: tuple[Path, dict[str, np.ndarray]], capsys: pytest.CaptureFixture[str]
+) -> None:
     path_a, _ = synthetic
     path_b = tmp_path / "run_kin"
     write_synthetic_bag(path_b, synthetic_run(e=0.02, dip=0.3))  # 20 mm error, dip to 70 %
     out = tmp_path / "analysis"
-    code = main([str(path_a), str(path_b), "--labels", "inverse_dynamics", "kinematic", "--out", str(out), "--desired-speed", "1.0"])
+    code = main(
+        [
+            str(path_a),
+            str(path_b),
+            "--labels",
+            "inverse_dynamics",
+            "kinematic",
+            "--out",
+            str(out),
+            "--desired-speed",
+            "1.0",
+        ]
+    )
     text = capsys.readouterr().out
     assert code == 0
     header = text.splitlines()[0]

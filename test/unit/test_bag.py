@@ -53,14 +53,26 @@ def write_run(path: Path, compression: str = "none", **kw: object) -> None:
     with BagWriter(path, compression=compression, custom_data={"controller": "inverse_dynamics"}, **kw) as bag:  # type: ignore[arg-type]
         bag.add_topic("/odom", "nav_msgs/msg/Odometry", qos=[make_qos()])
         bag.add_topic("/wheel_torque_controller/commands", "std_msgs/msg/Float64MultiArray", qos=[make_qos()])
-        bag.add_topic("/controller/status", "std_msgs/msg/String", qos=[make_qos(durability="transient_local", depth=1)])
+        bag.add_topic(
+            "/controller/status", "std_msgs/msg/String", qos=[make_qos(durability="transient_local", depth=1)]
+        )
         bag.write("/controller/status", T0_NS - 1, string_cdr("idle"), publish_time_ns=T0_NS - 2)
         for i in range(N_TAU):
             t = T0_NS + i * 5_000_000
             if i % 2 == 0:
                 k = i // 2
-                bag.write("/odom", t + 7, odometry_cdr(k * 10_000_000, (0.01 * k, -0.02 * k, 0.001 * k), (0.5, 0.0, 0.1)), publish_time_ns=t)
-            bag.write("/wheel_torque_controller/commands", t + 9, float64_array_cdr([i + j / 8 for j in range(8)]), publish_time_ns=t + 1)
+                bag.write(
+                    "/odom",
+                    t + 7,
+                    odometry_cdr(k * 10_000_000, (0.01 * k, -0.02 * k, 0.001 * k), (0.5, 0.0, 0.1)),
+                    publish_time_ns=t,
+                )
+            bag.write(
+                "/wheel_torque_controller/commands",
+                t + 9,
+                float64_array_cdr([i + j / 8 for j in range(8)]),
+                publish_time_ns=t + 1,
+            )
         bag.write("/controller/status", T0_NS + 3_000_000_000, string_cdr("complete"))
 
 
@@ -78,7 +90,9 @@ def test_round_trip_three_readers(tmp_path: Path, compression: str) -> None:
     assert meta["message_count"] == sum(expected.values())
     counts = {t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"]}
     assert counts == expected
-    status_meta = next(t for t in meta["topics_with_message_count"] if t["topic_metadata"]["name"] == "/controller/status")
+    status_meta = next(
+        t for t in meta["topics_with_message_count"] if t["topic_metadata"]["name"] == "/controller/status"
+    )
     assert status_meta["topic_metadata"]["offered_qos_profiles"][0]["durability"] == "transient_local"
     assert status_meta["topic_metadata"]["type_description_hash"].startswith("RIHS01_")
     assert meta["custom_data"]["controller"] == "inverse_dynamics"
@@ -112,7 +126,7 @@ def test_round_trip_three_readers(tmp_path: Path, compression: str) -> None:
         assert {c.topic: c.msgcount for c in rb.connections} == expected
         conn = {c.topic: c for c in rb.connections}
         assert conn["/odom"].ext.offered_qos_profiles[0].reliability == QosReliability.RELIABLE
-        seen = {t: 0 for t in expected}
+        seen = dict.fromkeys(expected, 0)
         for c, timestamp, raw in rb.messages():
             msg = store.deserialize_cdr(raw, c.msgtype)
             if c.topic == "/odom":
@@ -138,7 +152,7 @@ def test_round_trip_three_readers(tmp_path: Path, compression: str) -> None:
             assert set(ch.metadata) == {"offered_qos_profiles", "topic_type_hash"}
         assert {ci.compression for ci in summary.chunk_indexes} == {"" if compression == "none" else compression}
         assert {m.name for m in reader.iter_metadata()} == {METADATA_NAME, "rosbag2"}
-        seen = {t: 0 for t in expected}
+        seen = dict.fromkeys(expected, 0)
         statuses = []
         for _schema, channel, message, decoded in reader.iter_decoded_messages(log_time_order=True):
             if channel.topic == "/odom":
@@ -185,7 +199,11 @@ def test_writer_validation(tmp_path: Path) -> None:
 def test_custom_type_decodes_from_the_stored_schema(tmp_path: Path) -> None:
     # A type the typestore does not know: its definition is given, stored as the schema,
     # and both decoders rebuild the type from the bag alone.
-    msgdef = "float64 x\nstring name\ngeometry_msgs/Point p\n" + "=" * 80 + "\nMSG: geometry_msgs/Point\nfloat64 x\nfloat64 y\nfloat64 z\n"
+    msgdef = (
+        "float64 x\nstring name\ngeometry_msgs/Point p\n"
+        + "=" * 80
+        + "\nMSG: geometry_msgs/Point\nfloat64 x\nfloat64 y\nfloat64 z\n"
+    )
     # CDR by hand: 4-byte encapsulation header (little endian), x (8-aligned), string, Point.
     name = b"thing\x00"
     body = np.float64(2.5).tobytes() + len(name).to_bytes(4, "little") + name
@@ -261,7 +279,7 @@ os.kill(os.getpid(), signal.SIGKILL)
 def test_killed_writer_loses_only_what_was_not_flushed(tmp_path: Path, compression: str) -> None:
     path = tmp_path / "crash"
     test_dir = str(Path(__file__).resolve().parents[1])
-    proc = subprocess.run([sys.executable, "-c", _CRASH, str(path), compression, test_dir], check=False, timeout=60)  # noqa: S603
+    proc = subprocess.run([sys.executable, "-c", _CRASH, str(path), compression, test_dir], check=False, timeout=60)
     assert proc.returncode == -signal.SIGKILL
     # The directory is a bag whose metadata says it was still recording; readers refuse it
     # with an error that says how to fix it.
@@ -285,7 +303,9 @@ def test_killed_writer_loses_only_what_was_not_flushed(tmp_path: Path, compressi
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         xs = [d.pose.pose.position.x for *_, d in reader.iter_decoded_messages()]
         assert xs == list(range(300))
-        assert {ci.compression for ci in reader.get_summary().chunk_indexes} == {"" if compression == "none" else compression}
+        assert {ci.compression for ci in reader.get_summary().chunk_indexes} == {
+            "" if compression == "none" else compression
+        }
     meta = yaml.safe_load((path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert meta["custom_data"]["asoc_ugv.state"] == "recovered"
     assert meta["message_count"] == 300
@@ -308,7 +328,9 @@ def test_recovery_at_any_cut(tmp_path: Path) -> None:
                 bag.flush()
     data = (src / "src_0.mcap").read_bytes()
     with (src / "src_0.mcap").open("rb") as f:
-        chunk_ends = sorted(ci.chunk_start_offset + ci.chunk_length for ci in make_reader(f).get_summary().chunk_indexes)
+        chunk_ends = sorted(
+            ci.chunk_start_offset + ci.chunk_length for ci in make_reader(f).get_summary().chunk_indexes
+        )
     previous = -1
     for cut in np.linspace(8, len(data) - 1, 40).astype(int):
         bag = tmp_path / f"cut{cut}"

@@ -94,7 +94,9 @@ def test_kinematic_law_and_silent_servo_on_the_reference() -> None:
         xc = x.copy()
         xc[3:6] = ref.velocity - 2.0 * e
         _, omega_d = model.caster_rates(xc)
-        np.testing.assert_allclose(ctrl.compute(x[0:3], x[3:6], x[6:10], omega, ref), 1.5 * (omega_d - omega), atol=1e-12)
+        np.testing.assert_allclose(
+            ctrl.compute(x[0:3], x[3:6], x[6:10], omega, ref), 1.5 * (omega_d - omega), atol=1e-12
+        )
         np.testing.assert_allclose(ctrl.commanded_velocity(), xc[3:6])
 
 
@@ -112,7 +114,9 @@ def test_kinematic_feedforward_adds_the_model_torque() -> None:
 # -- closed loop -----------------------------------------------------------------------------------
 
 
-def _perturbed_run(control_rate: float, e0: np.ndarray, e0dot: np.ndarray, t_end: float) -> tuple[np.ndarray, np.ndarray]:
+def _perturbed_run(
+    control_rate: float, e0: np.ndarray, e0dot: np.ndarray, t_end: float
+) -> tuple[np.ndarray, np.ndarray]:
     """ID (exact model on the exact plant) along a 0.5 m/s straight line from a perturbed start."""
     plant = AsocModel(PARAMS, "exact")
     ctrl = InverseDynamicsController(AsocModel(PARAMS, "exact"), kp=KP, kd=KD)
@@ -219,7 +223,10 @@ def test_heading_held_on_the_step_trajectory(plant_variant: str) -> None:
     path = make_path("step", size=3.0, steps=1, heading=0.0)
     for corner in ("impulse", "blend"):
         traj = Trajectory.from_poses(path, nominal_speed=3.0, corner=corner, max_accel=3.0)
-        for ctrl in (InverseDynamicsController(AsocModel(PARAMS, plant_variant)), KinematicController(AsocModel(PARAMS, "paper"))):
+        for ctrl in (
+            InverseDynamicsController(AsocModel(PARAMS, plant_variant)),
+            KinematicController(AsocModel(PARAMS, "paper")),
+        ):
             run = simulate(AsocModel(PARAMS, plant_variant), ctrl, traj, t_end=traj.duration + 1.0)
             assert np.max(np.abs(run.pose[:, 2])) < 1e-3, (corner, type(ctrl).__name__)
             # and it did go round the corner (3 m along X, then 3 m along Y)
@@ -312,7 +319,14 @@ def test_non_finite_or_misshaped_input_raises(cls: type) -> None:
 
 def test_bad_gains_and_limits() -> None:
     model = AsocModel(PARAMS, "exact")
-    for kw in ({"kp": 0.0}, {"kp": (3.0, 3.0)}, {"kd": -1.0}, {"kp": math.nan}, {"torque_limit": 0.0}, {"hold_period": 0.0}):
+    for kw in (
+        {"kp": 0.0},
+        {"kp": (3.0, 3.0)},
+        {"kd": -1.0},
+        {"kp": math.nan},
+        {"torque_limit": 0.0},
+        {"hold_period": 0.0},
+    ):
         with pytest.raises(ControllerError):
             InverseDynamicsController(model, **kw)
     for kw in ({"kp": -1.0}, {"wheel_gain": 0.0}, {"torque_limit": -1.0}, {"torque_limit": math.nan},

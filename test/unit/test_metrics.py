@@ -94,7 +94,14 @@ def test_corner_speed_regain_and_caster_turn(corners_given: bool) -> None:
     kwargs = {"corner_times": [5.0]} if corners_given else {"velocity_d": r["vel_d"]}
     for caster, expected in ((0, 0.54), (1, 0.18)):
         m = tracking_metrics(
-            r["t"], r["pose_d"], r["pose_d"], r["vel"], desired_speed=1.0, alpha=r["alpha"], caster_index=caster, **kwargs
+            r["t"],
+            r["pose_d"],
+            r["pose_d"],
+            r["vel"],
+            desired_speed=1.0,
+            alpha=r["alpha"],
+            caster_index=caster,
+            **kwargs,
         )
         assert m["n_corners"] == 1.0
         assert m["min_corner_speed_pct"] == pytest.approx(30.0, abs=1e-6)

@@ -78,7 +78,9 @@ def caster_point_velocity(params: VehicleParams, x: np.ndarray, i: int) -> np.nd
     """xdot_i = (Xdot, Ydot) + phidot * dR/dphi p_i: velocity of caster i's swivel point."""
     phi, phid = x[2], x[5]
     px, py = params.mount_points[i]
-    return np.array([x[3] - phid * (np.sin(phi) * px + np.cos(phi) * py), x[4] + phid * (np.cos(phi) * px - np.sin(phi) * py)])
+    return np.array(
+        [x[3] - phid * (np.sin(phi) * px + np.cos(phi) * py), x[4] + phid * (np.cos(phi) * px - np.sin(phi) * py)]
+    )
 
 
 def aligned_headings(params: VehicleParams, x: np.ndarray) -> np.ndarray:
@@ -264,9 +266,13 @@ def test_pure_translation_closed_form(variant: str, params: VehicleParams) -> No
     if params == VehicleParams.table2():
         assert 2 * n * k * 1.0 / r / (1.98 + 30.24 + 8 * 0.0027 / 0.0064) == pytest.approx(2.80938334, rel=1e-8)
     psi, v0 = 0.6, 1.5
-    x = model.initial_state(pose=(1.0, 2.0, -0.4), velocity=(v0 * math.cos(psi), v0 * math.sin(psi), 0.0), caster_headings=psi)
+    x = model.initial_state(
+        pose=(1.0, 2.0, -0.4), velocity=(v0 * math.cos(psi), v0 * math.sin(psi), 0.0), caster_headings=psi
+    )
     torques = np.full(2 * n, tau)
-    np.testing.assert_allclose(model.forward_dynamics(x, torques), [a * math.cos(psi), a * math.sin(psi), 0.0], atol=1e-12 * a)
+    np.testing.assert_allclose(
+        model.forward_dynamics(x, torques), [a * math.cos(psi), a * math.sin(psi), 0.0], atol=1e-12 * a
+    )
     # the kinetic energy is the closed form too
     t_closed = 0.5 * (params.chassis_mass + n * params.caster_mass + 2 * n * params.wheel_inertia / r**2) * v0**2
     assert model.kinetic_energy(x) == pytest.approx(t_closed, rel=1e-13)
@@ -310,7 +316,7 @@ def test_pure_rotation_closed_form(variant: str, params: VehicleParams, yaw_rate
     n1 = params.caster_mass + 2.0 * params.wheel_inertia / r**2
     phidd = 2 * k * tau * radii.sum() / r / (params.chassis_inertia + n1 * (radii**2).sum())
     if params == VehicleParams.table2():
-        assert 2 * 4 * 1.0 * 0.415 / 0.08 / (0.145 + 4 * 8.40375 * 0.415**2) == pytest.approx(6.993192, rel=1e-6)
+        assert pytest.approx(6.993192, rel=1e-6) == 2 * 4 * 1.0 * 0.415 / 0.08 / (0.145 + 4 * 8.40375 * 0.415**2)
     phi = 0.9
     x = model.initial_state(
         pose=(0.2, 0.1, phi),
@@ -394,7 +400,9 @@ def five_point_derivative(f: np.ndarray, idx: np.ndarray, dt: float) -> np.ndarr
 
 
 @pytest.mark.parametrize("variant", VARIANTS)
-@pytest.mark.parametrize("params", [VehicleParams.table2(), random_params(np.random.default_rng(70), 3)], ids=["table2", "n3_random"])
+@pytest.mark.parametrize(
+    "params", [VehicleParams.table2(), random_params(np.random.default_rng(70), 3)], ids=["table2", "n3_random"]
+)
 def test_no_slip_and_rolling_along_a_trajectory(variant: str, params: VehicleParams) -> None:
     # Simulate 2 s at dt = 0.5 ms from ~3 m/s with misaligned casters under piecewise
     # constant random torques, keep every state, and check the kinematics of eqs. (1)-(5)
@@ -417,7 +425,9 @@ def test_no_slip_and_rolling_along_a_trajectory(variant: str, params: VehiclePar
     n, r, l_s, l_o = params.n_casters, params.wheel_radius, params.wheel_split, params.caster_offset
     rng = np.random.default_rng(71)
     dt, seg, nseg = 5e-4, 400, 10
-    x = model.initial_state(pose=(0.1, 0.2, 0.3), velocity=(3.0, 0.5, 0.8), caster_headings=rng.uniform(-np.pi, np.pi, n))
+    x = model.initial_state(
+        pose=(0.1, 0.2, 0.3), velocity=(3.0, 0.5, 0.8), caster_headings=rng.uniform(-np.pi, np.pi, n)
+    )
     record = [x.copy()]
     for _ in range(nseg):
         tau = rng.normal(0.0, 3.0, 2 * n)
@@ -479,7 +489,9 @@ def test_forward_of_inverse_gives_back_the_acceleration(variant: str, n: int) ->
             x = random_state(rng, model, speed=speed)
             accel = rng.normal(0.0, 2.0, 3)
             tau = model.inverse_dynamics(x, accel)
-            np.testing.assert_allclose(model.forward_dynamics(x, tau), accel, atol=1e-10 * max(1.0, np.abs(accel).max()))
+            np.testing.assert_allclose(
+                model.forward_dynamics(x, tau), accel, atol=1e-10 * max(1.0, np.abs(accel).max())
+            )
 
 
 def test_inverse_dynamics_tracks_along_a_simulated_run() -> None:
@@ -541,7 +553,9 @@ def test_variants_differ_by_exactly_the_g_terms(n: int) -> None:
     d_inverse = exact.inverse_dynamics(x, accel) - paper.inverse_dynamics(x, accel)
     assert np.linalg.norm(d_forward) > 1e-3
     np.testing.assert_allclose(d_forward, y @ mats.S @ mats.g, atol=1e-10 * np.abs(d_forward).max())
-    np.testing.assert_allclose(d_inverse, np.linalg.solve(mats.K, mats.R @ mats.S @ mats.g), atol=1e-10 * np.abs(d_inverse).max())
+    np.testing.assert_allclose(
+        d_inverse, np.linalg.solve(mats.K, mats.R @ mats.S @ mats.g), atol=1e-10 * np.abs(d_inverse).max()
+    )
     x2 = x.copy()
     exact.split(x2)[1][:] *= 2.0
     d_forward2 = paper.forward_dynamics(x2, tau) - exact.forward_dynamics(x2, tau)

@@ -28,9 +28,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from asoc_ugv_control.controller_node import ControllerConfig, ControllerNode
-from asoc_ugv_control.send_path import PathFileError, load_poses, main as send_path_main, timed_stamps
-from asoc_ugv_sim.interface import joint_names
-from asoc_ugv_sim.params import ParameterError, VehicleParams, load_params_section
+from asoc_ugv_control.send_path import PathFileError, load_poses, timed_stamps
+from asoc_ugv_control.send_path import main as send_path_main
 from asoc_ugv_sim.conversions import (
     PathConversionError,
     ns_to_stamp,
@@ -39,7 +38,9 @@ from asoc_ugv_sim.conversions import (
     quaternion_to_yaw,
     yaw_to_quaternion,
 )
+from asoc_ugv_sim.interface import joint_names
 from asoc_ugv_sim.node_params import declare_config, declare_vehicle_params
+from asoc_ugv_sim.params import ParameterError, VehicleParams, load_params_section
 from asoc_ugv_sim.simulator_node import SimulatorConfig, SimulatorNode
 
 TABLE2 = VehicleParams.table2()
@@ -218,7 +219,8 @@ def test_simulator_and_controller_compose_in_one_process(context: Context, law: 
     ctl = ControllerNode(context=context, parameter_overrides=vehicle_overrides(
         {"lockstep": True, "corner": "blend", "max_accel": 4.0, "controller_type": law}))
     # the state publishers keep history_depth (default 1000) samples for a slow reader
-    assert {p.qos_profile.depth for p in (sim._pub_odom, sim._pub_wheel_odom, sim._pub_joints, sim._pub_clock)} == {1000}  # noqa: SLF001
+    publishers = (sim._pub_odom, sim._pub_wheel_odom, sim._pub_joints, sim._pub_clock)
+    assert {p.qos_profile.depth for p in publishers} == {1000}
     probe = rclpy.create_node("probe", context=context)
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
     status: list[str] = []
@@ -251,11 +253,11 @@ def test_decode_path_equals_the_message_conversion_for_any_frame_length_and_size
     # The controller takes /path raw and reads the poses with a strided numpy view (fixed
     # record size when every pose's frame id has the same length). It must give exactly
     # what rclpy's deserialization + path_to_poses give: same floats, same stamps.
-    from geometry_msgs.msg import PoseStamped  # noqa: PLC0415
-    from nav_msgs.msg import Path  # noqa: PLC0415
-    from rclpy.serialization import serialize_message  # noqa: PLC0415
+    from geometry_msgs.msg import PoseStamped
+    from nav_msgs.msg import Path
+    from rclpy.serialization import serialize_message
 
-    from asoc_ugv_sim.conversions import path_to_poses, poses_to_path  # noqa: PLC0415
+    from asoc_ugv_sim.conversions import path_to_poses, poses_to_path
     from asoc_ugv_sim.path_codec import decode_path
 
     rng = np.random.default_rng(7)
@@ -274,11 +276,11 @@ def test_decode_path_equals_the_message_conversion_for_any_frame_length_and_size
 
 
 def test_decode_path_finds_a_foreign_pose_frame_and_bad_values_by_index() -> None:
-    from geometry_msgs.msg import PoseStamped  # noqa: PLC0415
-    from nav_msgs.msg import Path  # noqa: PLC0415
-    from rclpy.serialization import serialize_message  # noqa: PLC0415
+    from geometry_msgs.msg import PoseStamped
+    from nav_msgs.msg import Path
+    from rclpy.serialization import serialize_message
 
-    from asoc_ugv_sim.conversions import poses_to_path  # noqa: PLC0415
+    from asoc_ugv_sim.conversions import poses_to_path
     from asoc_ugv_sim.path_codec import PathConversionError, decode_path
 
     msg = poses_to_path(np.zeros((5, 3)), None, "odom", 0, Path, PoseStamped)
@@ -313,15 +315,15 @@ def _feed_state(ctl: ControllerNode, stamp_ns: int, x: float, y: float) -> None:
     joints.name = joint_names(4)
     joints.position = [0.0] * 12
     joints.velocity = [0.0] * 12
-    ctl._on_joints(joints)  # noqa: SLF001
-    ctl._on_odom(odom)  # noqa: SLF001
+    ctl._on_joints(joints)
+    ctl._on_odom(odom)
 
 
 def test_timer_mode_builds_paths_in_a_worker_and_the_latest_wins(context: Context) -> None:
     ctl = ControllerNode(context=context, parameter_overrides=vehicle_overrides({"history_depth": 250}))
     try:
         # history_depth is the depth of every publisher's history
-        for pub in (ctl._pub_cmd, ctl._pub_ref, ctl._pub_err, ctl._pub_diag):  # noqa: SLF001
+        for pub in (ctl._pub_cmd, ctl._pub_ref, ctl._pub_err, ctl._pub_diag):
             assert pub.qos_profile.depth == 250
         built_on: list[tuple[str, int]] = []
         make = ctl.tracker.build
@@ -339,23 +341,23 @@ def test_timer_mode_builds_paths_in_a_worker_and_the_latest_wins(context: Contex
             poses = np.column_stack((xs, np.full(n, 2.0), np.zeros(n)))
             paths.append(serialize_message(poses_to_path(poses, None, "odom", 0, PathMsg, PoseStamped)))
         gate = threading.Event()
-        ctl._builder.executor.submit(gate.wait, 30.0)  # type: ignore[union-attr]  # noqa: SLF001  (hold the worker)
+        ctl._builder.executor.submit(gate.wait, 30.0)  # type: ignore[union-attr]  # hold the worker
         for data in paths:
-            ctl._on_path(data)  # noqa: SLF001  (the /path callback, raw)
+            ctl._on_path(data)  # the /path callback, raw
         gate.set()
         # The callback only hands the message over: no trajectory yet on this thread.
         assert ctl.tracker.trajectory is None
-        fut = ctl._builder.future  # type: ignore[union-attr]  # noqa: SLF001
+        fut = ctl._builder.future  # type: ignore[union-attr]
         assert fut is not None
         fut.result(timeout=60.0)
-        ctl._control(t_ns)  # noqa: SLF001  (a control tick installs what is ready)
+        ctl._control(t_ns)  # a control tick installs what is ready
         assert ctl.tracker.trajectory is not None and len(ctl.tracker.trajectory) == 7
         assert ctl.tracker.status == "tracking"
         # Only the last path was built, on the worker thread; the two before it were superseded
         # by the time the worker had decoded them (decoded and counted, not built).
         assert len(built_on) == 1 and built_on[0][0].startswith("path_builder"), built_on
         assert built_on[0][1] == 7
-        assert ctl._builder.paths == 3  # type: ignore[union-attr]  # noqa: SLF001
+        assert ctl._builder.paths == 3  # type: ignore[union-attr]
     finally:
         ctl.destroy_node()
 
@@ -363,9 +365,9 @@ def test_timer_mode_builds_paths_in_a_worker_and_the_latest_wins(context: Contex
 def test_lockstep_builds_paths_at_the_tick(context: Context) -> None:
     ctl = ControllerNode(context=context, parameter_overrides=vehicle_overrides({"lockstep": True}))
     try:
-        assert ctl._builder is None  # noqa: SLF001
+        assert ctl._builder is None
         poses = np.array([(0.0, 0.0, 0.0), (1.0, 0.0, 0.0)])
-        ctl._on_path(serialize_message(poses_to_path(poses, None, "odom", 0, PathMsg, PoseStamped)))  # noqa: SLF001
+        ctl._on_path(serialize_message(poses_to_path(poses, None, "odom", 0, PathMsg, PoseStamped)))
         assert ctl.tracker.pending and ctl.tracker.trajectory is None
         _feed_state(ctl, 0, 0.0, 0.0)  # a state: the lock-step answer builds and starts the path
         assert ctl.tracker.trajectory is not None and not ctl.tracker.pending

@@ -12,9 +12,9 @@ import subprocess
 from pathlib import Path
 
 import pytest
+from conftest import executable
 
 from asoc_ugv_control.reproduce import PAIRS, format_table, main, run_study
-from conftest import executable
 
 PNGS = (
     "fig6_7_trajectory1_xy.png",
@@ -29,8 +29,12 @@ PNGS = (
 
 def test_quick_run_end_to_end(tmp_path: Path) -> None:
     out = tmp_path / "out"
-    proc = subprocess.run(  # noqa: S603
-        [executable("reproduce"), "--quick", "--out", str(out)], capture_output=True, text=True, timeout=180, check=False
+    proc = subprocess.run(
+        [executable("reproduce"), "--quick", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=180,
+        check=False,
     )
     assert proc.returncode == 0, proc.stderr
     lines = proc.stdout.splitlines()
