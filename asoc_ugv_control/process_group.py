@@ -43,11 +43,13 @@ class ManagedProcess:
     log_path: Path
 
     def log(self, tail: int | None = None) -> str:
+        """The process's log so far (its last ``tail`` characters if given)."""
         text = self.log_path.read_text(errors="replace") if self.log_path.exists() else ""
         return text if tail is None else text[-tail:]
 
     @property
     def returncode(self) -> int | None:
+        """The exit code, or None while the process runs."""
         return self.proc.poll()
 
 
@@ -67,6 +69,7 @@ class ProcessGroup:
         self.stop_all()
 
     def start(self, name: str, argv: list[str], env: Mapping[str, str] | None = None) -> ManagedProcess:
+        """Start ``argv`` as member ``name`` in its own session, output to its log file."""
         log_path = self.log_dir / f"{name}.log"
         with log_path.open("wb") as handle:
             proc = subprocess.Popen(  # noqa: S603
@@ -82,6 +85,7 @@ class ProcessGroup:
         return member
 
     def get(self, name: str) -> ManagedProcess:
+        """The member called ``name`` (KeyError if none)."""
         for member in self.members:
             if member.name == name:
                 return member
@@ -108,10 +112,12 @@ class ProcessGroup:
         return stop_process(self.get(name).proc, sig, timeout)
 
     def stop_all(self, timeout: float = 10.0) -> None:
+        """Stop the members, last started first (SIGINT, then SIGTERM, then SIGKILL)."""
         for member in reversed(self.members):
             stop_process(member.proc, signal.SIGINT, timeout)
 
     def dump_logs(self, tail: int = 4000) -> str:
+        """The tails of all members' logs, each under a header with its exit code."""
         return "\n".join(f"----- {m.name} (exit {m.proc.poll()}) -----\n{m.log(tail)}" for m in self.members)
 
 

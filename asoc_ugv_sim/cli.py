@@ -32,6 +32,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the command line; returns the exit code."""
     args = _parser().parse_args(argv)
     try:
         params = load_vehicle_params(args.params) if args.params else VehicleParams.table2()

@@ -68,11 +68,13 @@ def print_header(title: str, modules: Iterable[str] = ("numpy", "numba", "mujoco
     blas = {k: v for k, v in os.environ.items() if k.startswith("OPENBLAS_")}
     print(f"# {title}")
     print(
-        f"command : {Path(sys.executable).relative_to(REPO) if sys.executable.startswith(str(REPO)) else sys.executable} "
+        f"command : "
+        f"{Path(sys.executable).relative_to(REPO) if sys.executable.startswith(str(REPO)) else sys.executable} "
         f"{' '.join([Path(sys.argv[0]).resolve().relative_to(REPO).as_posix(), *sys.argv[1:]])}"
     )
     print(
-        f"machine : {cpu_model()}, {os.cpu_count()} logical cores ({usable} usable), {platform.system()} {platform.release()}"
+        f"machine : {cpu_model()}, {os.cpu_count()} logical cores ({usable} usable), "
+        f"{platform.system()} {platform.release()}"
     )
     print(f"python  : {platform.python_version()}; {versions(modules)}")
     if blas:

@@ -81,6 +81,7 @@ def dense_rk4_step(params: VehicleParams, x: np.ndarray, tau: np.ndarray, dt: fl
 
 
 def bench_four_casters(repeat: int, min_time: float, loop_steps: int) -> None:
+    """Time the model of the 4-caster Table II vehicle and check it against the reference."""
     rng = np.random.default_rng(1)
     params = VehicleParams.table2()
     model = AsocModel(params, "exact")
@@ -98,7 +99,8 @@ def bench_four_casters(repeat: int, min_time: float, loop_steps: int) -> None:
     print(
         "check: |forward kernel - reference| = "
         f"{np.max(np.abs(acc_kernel - acc_ref)):.1e}, |dense derivative acc - reference| = "
-        f"{np.max(np.abs(d_dense[3:6] - acc_ref)):.1e}, |RK4 step kernel - dense| = {np.max(np.abs(x_kernel - x_dense)):.1e}"
+        f"{np.max(np.abs(d_dense[3:6] - acc_ref)):.1e}, "
+        f"|RK4 step kernel - dense| = {np.max(np.abs(x_kernel - x_dense)):.1e}"
     )
     print()
 
@@ -142,6 +144,7 @@ def bench_four_casters(repeat: int, min_time: float, loop_steps: int) -> None:
 
 
 def bench_casters(repeat: int, loop_steps: int, ns: tuple[int, ...]) -> None:
+    """Time the model over numbers of casters ``ns``."""
     rng = np.random.default_rng(2)
     rows = []
     for n in ns:
@@ -169,12 +172,14 @@ def bench_casters(repeat: int, loop_steps: int, ns: tuple[int, ...]) -> None:
     n_lo, n_hi = rows[0], rows[-1]
     print(
         f"growth from n = {n_lo[0]} to {n_hi[0]} ({n_hi[0] / n_lo[0]:.0f}x casters): compiled RK4 step "
-        f"{n_hi[1] / n_lo[1]:.2f}x, Python API forward {n_hi[3] / n_lo[3]:.2f}x, dense reference {n_hi[4] / n_lo[4]:.2f}x"
+        f"{n_hi[1] / n_lo[1]:.2f}x, Python API forward {n_hi[3] / n_lo[3]:.2f}x, "
+        f"dense reference {n_hi[4] / n_lo[4]:.2f}x"
     )
     print()
 
 
 def bench_batch(repeat: int, n_vehicles: int, steps: int) -> None:
+    """Time ``step_batch`` over ``n_vehicles`` vehicles."""
     rng = np.random.default_rng(3)
     model = AsocModel(VehicleParams.table2(), "exact")
     xs = np.stack([moving_state(model, rng) for _ in range(n_vehicles)])
@@ -202,6 +207,7 @@ def bench_batch(repeat: int, n_vehicles: int, steps: int) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the model benchmarks; returns the exit code."""
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true", help="fewer repeats and shorter loops (a few seconds)")
     p.add_argument("--repeat", type=int, default=None, help="repeats per figure (default 7, quick 3)")

@@ -78,11 +78,13 @@ class CpuWindow:
         self.cores = psutil.cpu_count()
 
     def start(self) -> None:
+        """Start the window."""
         self.t0 = time.monotonic()
         self.c0 = {name: _cpu_seconds(p) for name, p in self.procs.items()}
         self.m0 = _machine_busy()
 
     def stop(self) -> dict[str, float]:
+        """End the window: CPU use [% of one core] per process and of the machine, and the wall time."""
         wall = time.monotonic() - self.t0
         out = {f"cpu_{name}_pct": 100.0 * (_cpu_seconds(p) - self.c0[name]) / wall for name, p in self.procs.items()}
         out["cpu_machine_pct"] = 100.0 * (_machine_busy() - self.m0) / wall
@@ -95,6 +97,7 @@ class CpuWindow:
 
 
 def bench_compute(repeat: int) -> None:
+    """Time the controllers' compute() in-process (part 1)."""
     from asoc_ugv_control.controllers import InverseDynamicsController, KinematicController
     from asoc_ugv_control.trajectory import Trajectory
     from asoc_ugv_sim import AsocModel, VehicleParams
@@ -194,12 +197,14 @@ class Monitor:
             self._cmd_sub = None
 
     def reset(self) -> None:
+        """Forget what was received so far."""
         self.status = ""
         self.recording = False
         self.diag = {}
         self.cmd_source_ns, self.cmd_received_ns, self.cmd_callback_ns = [], [], []
 
     def send_path(self, poses: np.ndarray) -> None:
+        """Publish ``poses`` as the path (latched)."""
         from geometry_msgs.msg import PoseStamped
         from nav_msgs.msg import Path as PathMsg
 
@@ -233,6 +238,7 @@ class Monitor:
         return until() if until is not None else True
 
     def close(self) -> None:
+        """Shut the monitor's executor and node down."""
         self.executor.shutdown()
         self.node.destroy_node()
 
@@ -280,6 +286,7 @@ def _wait_tracking(monitor: Monitor, procs: Procs, timeout: float) -> None:
 
 
 def run_wall(monitor: Monitor, env: dict[str, str], namespace: str, log_dir: Path, duration: float) -> dict[str, Any]:
+    """Run simulator and controller in real time and measure them (part 2)."""
     monitor.reset()
     monitor.watch_commands(True)
     with Procs(log_dir / "wall", env) as procs:
@@ -331,6 +338,7 @@ def run_wall(monitor: Monitor, env: dict[str, str], namespace: str, log_dir: Pat
 
 
 def print_wall(r: dict[str, Any], duration: float) -> None:
+    """Print the results of part 2."""
     print(f"## 2. real time, closed loop: simulator (wall, 1 kHz physics) + controller (200 Hz timer), "
           f"{r['wall_s']:.0f} s window")
     print(f"machine busy during the window: {r['cpu_machine_pct']:.0f} % of {100 * r['cores']} % (all processes)")
@@ -347,7 +355,8 @@ def print_wall(r: dict[str, Any], duration: float) -> None:
           f"monitor (this process) {r['cpu_monitor_pct']:.1f} %")
     if "control_rate_hz" in r:
         print(
-            f"controller: {r['control_rate_hz']:.1f} ticks/s; compute() per tick mean {r['compute_mean_ms'] * 1e3:.1f} us, "
+            f"controller: {r['control_rate_hz']:.1f} ticks/s; "
+            f"compute() per tick mean {r['compute_mean_ms'] * 1e3:.1f} us, "
             f"max {r['compute_max_ms'] * 1e3:.0f} us (its /diagnostics; target < 200 us)"
         )
     pub, rec = r["cmd_publish_interval"], r["cmd_receive_interval"]
@@ -545,6 +554,7 @@ def run_probe(args: argparse.Namespace) -> int:
 
 
 def run_latency(env: dict[str, str], namespace: str, log_dir: Path, duration: float, domain_id: int) -> dict[str, Any]:
+    """Measure the controller's latency against the bare rclpy floor (part 3)."""
     from bench_rclpy_floor import measure_floor
 
     result_path = log_dir / "probe.json"
@@ -566,6 +576,7 @@ def run_latency(env: dict[str, str], namespace: str, log_dir: Path, duration: fl
 
 
 def print_latency(r: dict[str, Any]) -> None:
+    """Print the results of part 3."""
     c, f = r["controller"], r["floor"]
     print("## 3. odometry-to-torque latency at 200 Hz (published -> command received, one clock)")
     if "error" in c or "error" in f:
@@ -598,6 +609,7 @@ def print_latency(r: dict[str, Any]) -> None:
 def run_lockstep(
     monitor: Monitor, env: dict[str, str], namespace: str, log_dir: Path, duration: float
 ) -> dict[str, Any]:
+    """Run the lock-step closed loop as fast as it goes (part 4)."""
     monitor.reset()
     with Procs(log_dir / "lockstep", env) as procs:
         sim = procs.start("simulator", _node_argv("simulator", namespace, [
@@ -633,11 +645,13 @@ def run_lockstep(
 
 
 def print_lockstep(r: dict[str, Any]) -> None:
+    """Print the results of part 4."""
     print(f"## 4. lock-step closed loop: simulator (lockstep, 5 ms periods of 5 physics steps) + controller "
           f"(lockstep:=true), {r['wall_s']:.0f} s window")
     if "speed" in r:
         print(
-            f"simulated {r['sim_seconds']:.1f} s in {r['wall_s']:.1f} s: {r['speed']:.2f} x real time at 200 Hz control "
+            f"simulated {r['sim_seconds']:.1f} s in {r['wall_s']:.1f} s: "
+            f"{r['speed']:.2f} x real time at 200 Hz control "
             f"(target >= 5x): {'met' if r['speed'] >= 5.0 else 'NOT met'}; "
             f"{r['speed'] * CONTROL_RATE:.0f} control periods per second"
         )
@@ -678,7 +692,8 @@ def print_summary(summary: dict[tuple[str, str], list[dict[str, Any]]], variants
         wall = [r for r in summary.get(("wall", variant), []) if "physics_rate_hz" in r]
         if wall:
             parts.append(
-                f"real time: late steps {med([100.0 * r['late_steps_in_window'] / r['steps_in_window'] for r in wall]):.2f} %, "
+                "real time: late steps "
+                f"{med([100.0 * r['late_steps_in_window'] / r['steps_in_window'] for r in wall]):.2f} %, "
                 f"command interval p99 {med([r['cmd_publish_interval']['p99'] for r in wall]):.0f} us, "
                 f"compute max {med([r['compute_max_ms'] for r in wall]) * 1e3:.0f} us"
             )
@@ -690,6 +705,7 @@ def print_summary(summary: dict[tuple[str, str], list[dict[str, Any]]], variants
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the node benchmarks; returns the exit code."""
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true", help="short windows (10 s real time, 5 s latency, 5 s lock-step)")
     p.add_argument("--wall-duration", type=float, default=None, help="real-time window [s] (default 60)")

@@ -338,6 +338,7 @@ def measure_floor(executor: str, duration: float, rate: float, domain_id: int, l
 
 
 def print_floor(executor: str, r: dict[str, Any], rate: float) -> None:
+    """Print the floor measured with ``executor``."""
     if "error" in r:
         print(f"{executor}: FAILED: {r['error']}")
         return
@@ -349,8 +350,8 @@ def print_floor(executor: str, r: dict[str, Any], rate: float) -> None:
     print(f"echo latency, odometry published -> command received [us]: p50 {lat['p50']:8.0f}  p99 {lat['p99']:8.0f}  "
           f"max {lat['max']:8.0f}  mean {lat['mean']:8.0f}")
     print(
-        f"source timer period (nominal {1e6 / rate:.0f}) [us]:              p50 {per['p50']:8.0f}  p99 {per['p99']:8.0f}  "
-        f"max {per['max']:8.0f}"
+        f"source timer period (nominal {1e6 / rate:.0f}) [us]:              p50 {per['p50']:8.0f}  "
+        f"p99 {per['p99']:8.0f}  max {per['max']:8.0f}"
     )
     print(f"command inter-arrival at the source [us]:                  p50 {arr['p50']:8.0f}  p99 {arr['p99']:8.0f}  "
           f"max {arr['max']:8.0f}")
@@ -360,6 +361,7 @@ def print_floor(executor: str, r: dict[str, Any], rate: float) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the floor benchmark (or one of its roles); returns the exit code."""
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--duration", type=float, default=15.0, help="measurement window per executor [s] (default 15)")
     p.add_argument("--rate", type=float, default=200.0, help="odometry rate [Hz] (default 200, the control rate)")

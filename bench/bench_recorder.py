@@ -46,6 +46,7 @@ DEFAULT_RATES = (1000, 2000, 5000, 10000, 15000, 20000)
 
 
 def run_generator(args: argparse.Namespace) -> int:
+    """Publish the load (the child process's role); returns the exit code."""
     import psutil
     import rclpy
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -128,7 +129,10 @@ def read_bag(bag: Path) -> tuple[dict[str, str], list[tuple[str, int, int, int, 
 
 
 def _publisher_key(msgtype: str, data: bytes) -> str:
-    """Who published a message on a topic with several publishers (/diagnostics, /rosout, /parameter_events); '' otherwise."""
+    """Who published a message on a topic with several publishers; '' otherwise.
+
+    The topics with several publishers are /diagnostics, /rosout and /parameter_events.
+    """
     if msgtype not in ("diagnostic_msgs/msg/DiagnosticArray", "rcl_interfaces/msg/Log",
                        "rcl_interfaces/msg/ParameterEvent"):
         return ""
@@ -165,6 +169,7 @@ def _recorder_cmd(variant: str) -> list[str]:
 
 
 def run_load(env: dict[str, str], log_dir: Path, args: argparse.Namespace) -> dict[str, Any]:
+    """Record the generated load and read the bag back (part 1)."""
     from rclpy.serialization import deserialize_message
     from std_msgs.msg import Float64MultiArray
 
@@ -217,6 +222,7 @@ def run_load(env: dict[str, str], log_dir: Path, args: argparse.Namespace) -> di
 
 
 def print_load(r: dict[str, Any], args: argparse.Namespace) -> None:
+    """Print the results of part 1."""
     print(f"## 1. load: Float64MultiArray(8) on one topic, publisher QoS reliable/volatile/depth {args.pub_depth}, "
           f"recorder --compression {args.compression} (queue depth 1000), {args.phase_duration:g} s per phase"
           + ("" if args.variant == "stock" else f"; recorder variant {args.variant} (bench/_node_variant.py)"))
@@ -261,6 +267,7 @@ def _wait_for_subscriber(topic: str, node_name: str, timeout: float) -> bool:
 
 
 def run_system(env: dict[str, str], log_dir: Path, mode: str, duration: float) -> dict[str, Any]:
+    """Record the running system in ``mode`` (part 2)."""
     import psutil
 
     ns = f"/bench_recorder_{os.getpid()}_{mode}"
@@ -337,6 +344,7 @@ def run_system(env: dict[str, str], log_dir: Path, mode: str, duration: float) -
 
 
 def print_system(mode: str, r: dict[str, Any]) -> None:
+    """Print the results of part 2."""
     print(f"## 2. the system recorded: simulator ({mode}) + controller, every topic")
     if "error" in r:
         print(f"FAILED: {r['error']}\n")
@@ -352,6 +360,7 @@ def print_system(mode: str, r: dict[str, Any]) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the recorder benchmarks; returns the exit code."""
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true", help="shorter phases and system runs")
     p.add_argument("--rates", type=float, nargs="+", default=list(DEFAULT_RATES), help="load phases [msg/s]")

@@ -149,6 +149,7 @@ def render(path: Path, top: int, threshold: float) -> str:
 
 
 def scene_wall(env: dict[str, str], ns: str, out: Path, seconds: float) -> dict[str, Path]:
+    """Profile simulator and controller in real time; returns the session files."""
     files = {"simulator": out / "wall_simulator.pyisession", "controller": out / "wall_controller.pyisession"}
     with Procs(out / "wall", env) as procs:
         procs.start("simulator", _profiled(files["simulator"], _node("simulator", ns, ["time_mode:=wall"])))
@@ -163,6 +164,7 @@ def scene_wall(env: dict[str, str], ns: str, out: Path, seconds: float) -> dict[
 
 
 def scene_lockstep(env: dict[str, str], ns: str, out: Path, seconds: float) -> dict[str, Path]:
+    """Profile simulator and controller in lock-step; returns the session files."""
     files = {"simulator": out / "lockstep_simulator.pyisession", "controller": out / "lockstep_controller.pyisession"}
     with Procs(out / "lockstep", env) as procs:
         procs.start("simulator", _profiled(files["simulator"], _node("simulator", ns, ["time_mode:=lockstep"])))
@@ -178,6 +180,7 @@ def scene_lockstep(env: dict[str, str], ns: str, out: Path, seconds: float) -> d
 
 
 def scene_recorder(env: dict[str, str], ns: str, out: Path, seconds: float, rate: float) -> dict[str, Path]:
+    """Profile the recorder under a load of ``rate`` [Hz]; returns the session file."""
     files = {"recorder": out / "recorder.pyisession"}
     topic = f"{ns}/load"
     with Procs(out / "recorder", env) as procs:
@@ -192,6 +195,7 @@ def scene_recorder(env: dict[str, str], ns: str, out: Path, seconds: float, rate
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the profiles; returns the exit code."""
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--only", choices=("wall", "lockstep", "recorder"), action="append", help="scenes to run")
     p.add_argument("--seconds", type=float, default=20.0, help="profiled time per scene [s] (default 20)")

@@ -18,6 +18,7 @@ from launch import LaunchDescription
 
 
 def generate_launch_description() -> LaunchDescription:
+    """The simulator and the controller; params file, time mode and controller type are launch arguments."""
     params_file = LaunchConfiguration("params_file")
     time_mode = LaunchConfiguration("time_mode")
     controller_type = LaunchConfiguration("controller_type")

@@ -63,7 +63,7 @@ ROS = ["--ros-args", "--params-file", str(CONFIG)]
 
 
 def node(name: str, *params: str) -> list[str]:
-    """Argv of a node with the params file and node-qualified overrides (``-p simulator:x:=1``).
+    """The argv of a node with the params file and node-qualified overrides (``-p simulator:x:=1``).
 
     Node-qualified, because a plain ``-p x:=1`` is a wildcard override and rcl lets a section
     of the params file named after the node win over it.
@@ -245,9 +245,11 @@ def run_lockstep(processes: Processes, observer: Callable[[str], Observer], tag:
 
 
 def step_trajectory() -> Trajectory:
-    """The step path as the controller builds it: through the same Path conversions as send_path
-    and the controller (yaw via quaternion, stamps in integer nanoseconds) and with the same
-    trajectory options as the controller's parameters.
+    """The step path as the controller builds it.
+
+    Through the same Path conversions as send_path and the controller (yaw via quaternion,
+    stamps in integer nanoseconds) and with the same trajectory options as the controller's
+    parameters.
     """
     poses = make_path("step", size=STEP["size"], steps=STEP["steps"])
     stamps = timed_stamps(poses, STEP["speed"], 1.0)

@@ -54,7 +54,8 @@ lat = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 pubs = {
     "/odom": node.create_publisher(Odometry, "/odom", vol),
     "/joint_states": node.create_publisher(JointState, "/joint_states", vol),
-    "/wheel_torque_controller/commands": node.create_publisher(Float64MultiArray, "/wheel_torque_controller/commands", vol),
+    "/wheel_torque_controller/commands": node.create_publisher(
+        Float64MultiArray, "/wheel_torque_controller/commands", vol),
     "/controller/tracking_error": node.create_publisher(Vector3Stamped, "/controller/tracking_error", vol),
     "/controller/status": node.create_publisher(String, "/controller/status", lat),
 }
@@ -339,8 +340,9 @@ def test_help_and_bad_parameter(processes: Processes) -> None:
         assert result.stdout.startswith(f"usage: {name}")
     rec = processes.start(
         "bad",
-        [executable("recorder"), "-o", "/tmp/never_created_bag", "--compression", "none", "--flush-period", "0.001"],
-    )  # noqa: S108
+        [executable("recorder"), "-o", "/tmp/never_created_bag",  # noqa: S108 (never created: the run is refused)
+         "--compression", "none", "--flush-period", "0.001"],
+    )
     assert _wait_exit(rec, 30) == 2
     assert "flush_period" in processes.log("bad")
-    assert wait_until(lambda: not Path("/tmp/never_created_bag").exists(), 1.0)  # noqa: S108
+    assert wait_until(lambda: not Path("/tmp/never_created_bag").exists(), 1.0)  # noqa: S108 (only checked for absence)

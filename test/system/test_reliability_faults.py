@@ -170,7 +170,8 @@ def test_simulator_killed_controller_goes_stale_then_resumes_on_a_new_path(proce
         status_back = status.last()
         moved_back = math.hypot(odom.last()[1], odom.last()[2])
         print(
-            f"simulator back: status {status_back!r}, {t_up - t_back:.1f} s after its start and 1 s later: peak |tau| {peak_back:.2f} N m, "
+            f"simulator back: status {status_back!r}, {t_up - t_back:.1f} s after its start and 1 s later: "
+            f"peak |tau| {peak_back:.2f} N m, "
             f"vehicle moved {moved_back:.3f} m without a new path"
         )
         # A new path from where the vehicle is now: control resumes on it.

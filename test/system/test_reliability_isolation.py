@@ -121,7 +121,8 @@ def test_two_domains_do_not_see_each_other(processes: Processes, tmp_path: Path)
     foreign = json.loads(seen_by_foreign.read_text())
     print(
         f"domain {DOMAIN_ID} (ours) sees {len(topics_here)} topics, /odom from {odom_pubs_here}; "
-        f"domain {foreign_domain} (foreign) sees {len(foreign['topics'])} topics, /odom from {foreign['odom_publishers']}"
+        f"domain {foreign_domain} (foreign) sees {len(foreign['topics'])} topics, "
+        f"/odom from {foreign['odom_publishers']}"
     )
     # the foreign side discovered its own publisher, so its view is a real one
     assert foreign["seen_marker"], foreign

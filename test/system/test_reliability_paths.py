@@ -321,8 +321,9 @@ def test_path_of_100000_poses_does_not_stall_the_control_loop(system: System, tm
     """A 100 000-pose path (a 100 m line, 1 mm apart) sent with ``send_path --file``.
 
     The controller takes it raw, and decodes it and builds the trajectory in its
-    worker thread while the control ticks go on (timer mode). We measure the largest gap between consecutive torque commands (their
-    middleware reception times at the probe) from the moment the path is sent until the
+    worker thread while the control ticks go on (timer mode). We measure the largest gap
+    between consecutive torque commands (their middleware reception times at the probe)
+    from the moment the path is sent until the
     controller tracks it. The simulator zeroes the torque after its command timeout,
     0.25 s, so a gap beyond that stops the vehicle; we assert that bound.
     """

@@ -51,13 +51,16 @@ late = []
 def on_odom(m):
     got["odom"].append((time.monotonic_ns(), m.pose.pose.position.x))
     if want_late and len(got["odom"]) == need // 2 and not late:
-        late.append(node.create_subscription(String, "/controller/status", lambda s: got["late_status"].append(s.data), latched))
+        late.append(node.create_subscription(String, "/controller/status",
+                                             lambda s: got["late_status"].append(s.data), latched))
         for topic in (odom_topic, "/controller/status"):
             got["durability"][topic] = [int(p.qos_profile.durability) for p in node.get_publishers_info_by_topic(topic)]
 
 node.create_subscription(Odometry, odom_topic, on_odom, QoSProfile(depth=1000))
 node.create_subscription(String, "/controller/status", lambda s: got["status"].append(s.data), latched)
-node.create_subscription(Clock, "/clock", lambda c: got["clock"].append((time.monotonic_ns(), c.clock.sec * 10**9 + c.clock.nanosec)), QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT))
+node.create_subscription(Clock, "/clock",
+                         lambda c: got["clock"].append((time.monotonic_ns(), c.clock.sec * 10**9 + c.clock.nanosec)),
+                         QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT))
 print("ready", flush=True)
 deadline = time.monotonic() + 60
 while time.monotonic() < deadline and not (len(got["odom"]) >= need and (not want_late or got["late_status"])):

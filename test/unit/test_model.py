@@ -316,7 +316,8 @@ def test_pure_rotation_closed_form(variant: str, params: VehicleParams, yaw_rate
     n1 = params.caster_mass + 2.0 * params.wheel_inertia / r**2
     phidd = 2 * k * tau * radii.sum() / r / (params.chassis_inertia + n1 * (radii**2).sum())
     if params == VehicleParams.table2():
-        assert pytest.approx(6.993192, rel=1e-6) == 2 * 4 * 1.0 * 0.415 / 0.08 / (0.145 + 4 * 8.40375 * 0.415**2)
+        table2_phidd = 2 * 4 * 1.0 * 0.415 / 0.08 / (0.145 + 4 * 8.40375 * 0.415**2)
+        assert table2_phidd == pytest.approx(6.993192, rel=1e-6)
     phi = 0.9
     x = model.initial_state(
         pose=(0.2, 0.1, phi),

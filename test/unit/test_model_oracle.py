@@ -222,7 +222,7 @@ def consistent_velocity(v: Vehicle, q: np.ndarray, body_velocity: np.ndarray) ->
 
 
 def oracle_accelerations(v: Vehicle, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, float]:
-    """Qdd (3 + 3n,) from the KKT system, and the condition number of that system."""
+    """The accelerations qdd (3 + 3n,) from the KKT system, and the condition number of that system."""
     mm = mass_matrix(v, q)
     a = constraints(v, q)
     nc = a.shape[0]

@@ -1,5 +1,7 @@
-"""The nodes' pieces without processes: conversions, parameter declaration, send_path's file reading
-and timing, and the two nodes composed in one executor.
+"""The nodes' pieces without processes.
+
+Conversions, parameter declaration, send_path's file reading and timing, and the two nodes
+composed in one executor.
 
 rclpy is used in-process on a context of each test's own (never the default one).
 """
