@@ -31,6 +31,7 @@ __all__ = ["main"]
 
 CONTROLLERS = ("inverse_dynamics", "kinematic")
 _RECORDED_FIRST = (interface.ODOM_TOPIC, interface.COMMAND_TOPIC)  # volatile: recorded before the path is sent
+_PROGRESS_PERIOD = 2.0  # [s] between two progress lines of a run
 
 
 def _default_config() -> Path:
@@ -124,7 +125,7 @@ class _StatusWatcher:
         self._rclpy.shutdown(context=self.context)
 
 
-def _run_one(args: argparse.Namespace, controller: str, run_dir: Path, params: Path) -> Path:
+def _run_one(args: argparse.Namespace, controller: str, run_dir: Path, params: Path) -> Path:  # noqa: PLR0915 (one run: start, send, watch, stop, in that order)
     """One closed-loop run; returns the bag directory. Raises SystemExit(1) on failure."""
     env = isolated_ros_env(args.domain_id)
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
@@ -207,7 +208,7 @@ def _run_one(args: argparse.Namespace, controller: str, run_dir: Path, params: P
                 elapsed = time.monotonic() - start
                 if elapsed > args.timeout:
                     raise _RunError(f"no completion after {args.timeout:.0f} s (status {watcher.status!r})")
-                if elapsed - last_print >= 2.0:
+                if elapsed - last_print >= _PROGRESS_PERIOD:
                     last_print = elapsed
                     x, y = watcher.position
                     print(

@@ -49,6 +49,7 @@ from asoc_ugv_sim.model import wrap_angle
 __all__ = ["MetricsError", "detect_corners", "tracking_metrics"]
 
 _NO_TURN = 1e-3  # [rad] a heading change smaller than this across a corner's window is no turn
+_MIN_SAMPLES = 2  # a difference (a speed, a corner's window) needs two samples
 
 
 class MetricsError(ValueError):
@@ -61,7 +62,7 @@ def _series(name: str, a: np.ndarray | None, n: int, width: int | None) -> np.nd
     a = np.asarray(a, dtype=float)
     want = (n,) if width is None else (n, width)
     if width == -1:
-        if a.ndim != 2 or a.shape[0] != n:
+        if a.ndim != 2 or a.shape[0] != n:  # noqa: PLR2004 (a 2-D array, not a magic value)
             raise MetricsError(f"{name} must have shape ({n}, k), got {a.shape}")
         return a
     if a.shape != want:
@@ -84,7 +85,7 @@ def detect_corners(
     t = np.asarray(t, dtype=float)
     v = np.asarray(velocity_d, dtype=float)[:, :2]
     moving = np.hypot(v[:, 0], v[:, 1]) > min_speed
-    if np.count_nonzero(moving) < 2:
+    if np.count_nonzero(moving) < _MIN_SAMPLES:
         return np.zeros(0)
     tm = t[moving]
     theta = np.unwrap(np.arctan2(v[moving, 1], v[moving, 0]))
@@ -114,7 +115,7 @@ def _windows(t: np.ndarray, corners: np.ndarray, bounds: tuple[float, float] | N
         i0 = int(np.searchsorted(t, lo, side="left"))
         i1 = int(np.searchsorted(t, hi, side="left"))
         ic = int(np.searchsorted(t, tc, side="left"))
-        if i1 - i0 >= 2:
+        if i1 - i0 >= _MIN_SAMPLES:
             out.append((i0, min(max(ic, i0), i1 - 1), i1))
     return out
 
@@ -182,7 +183,7 @@ def tracking_metrics(
         computed (no corners) are NaN.
     """
     t = np.asarray(t, dtype=float)
-    if t.ndim != 1 or t.shape[0] < 2:
+    if t.ndim != 1 or t.shape[0] < _MIN_SAMPLES:
         raise MetricsError(f"t must be a 1-D array of at least 2 samples, got shape {t.shape}")
     if not np.all(np.diff(t) > 0.0):
         raise MetricsError("t must be strictly increasing")

@@ -51,6 +51,8 @@ Controller = InverseDynamicsController | KinematicController
 
 CONTROL_RATE = 200.0  # [Hz] controller, zero-order hold
 PHYSICS_RATE = 1000.0  # [Hz] RK4 steps of the plant
+_STILL = 1e-9  # [m/s] a caster point slower than this gives no direction to align with
+_INTEGER_TOL = 1e-9  # a rate ratio this close to an integer is that integer
 
 #: The paper's Section III-B numbers, by trajectory and controller ("id" or "kinematic").
 PAPER: dict[str, dict[str, dict[str, float]]] = {
@@ -108,7 +110,7 @@ def aligned_headings(model: AsocModel, pose: np.ndarray, velocity: np.ndarray, h
         for v in (velocity, hint):
             vx = v[0] - v[2] * ry
             vy = v[1] + v[2] * rx
-            if math.hypot(vx, vy) > 1e-9:
+            if math.hypot(vx, vy) > _STILL:
                 out[i] = math.atan2(vy, vx)
                 break
         else:
@@ -137,7 +139,7 @@ def simulate(
     acceleration averaged over the hold, for a hold-compensated controller).
     """
     sub = physics_rate / control_rate
-    if abs(sub - round(sub)) > 1e-9 or sub < 1:
+    if abs(sub - round(sub)) > _INTEGER_TOL or sub < 1:
         msg = f"physics_rate / control_rate must be a positive integer, got {sub}"
         raise ValueError(msg)
     sub = round(sub)
@@ -427,7 +429,7 @@ def _find(rows: list[Row], scenario: str, corner: str, plant: str, controller: s
     raise KeyError(msg)
 
 
-def write_plots(out: Path, rows: list[Row]) -> list[Path]:
+def write_plots(out: Path, rows: list[Row]) -> list[Path]:  # noqa: PLR0915 (one figure after the other)
     """PNG figures like the paper's Figs. 6-11, plus the model-mismatch comparison; returns the paths."""
     import matplotlib  # noqa: PLC0415 (plotting stays out of the model and the loop)
 

@@ -46,6 +46,8 @@ from .shapes import SHAPES, ShapeError, make_path
 
 __all__ = ["PathFileError", "load_poses", "main", "timed_stamps"]
 
+_STAMPED_COLUMNS = 4  # x, y, yaw, t: a file pose with its time stamp
+
 
 class PathFileError(ValueError):
     """A pose file that cannot be read; the message names the row."""
@@ -64,7 +66,7 @@ def timed_stamps(poses: np.ndarray, speed: float, yaw_rate: float) -> np.ndarray
     return np.concatenate(([0.0], np.cumsum(dur)))
 
 
-def load_poses(path: FilePath) -> tuple[np.ndarray, np.ndarray | None]:
+def load_poses(path: FilePath) -> tuple[np.ndarray, np.ndarray | None]:  # noqa: PLR0912 (one check per way a path file can be wrong)
     """Poses (N, 3) and stamps (N,) or None from a CSV or YAML file.
 
     CSV: columns ``x, y, yaw[, t]``, an optional header row naming them, ``#`` comments.
@@ -109,7 +111,7 @@ def load_poses(path: FilePath) -> tuple[np.ndarray, np.ndarray | None]:
     if len(widths) != 1:
         raise PathFileError(f"{path}: every pose needs the same columns (x, y, yaw[, t])")
     a = np.array(rows)
-    stamps = a[:, 3] - a[0, 3] if a.shape[1] == 4 else None
+    stamps = a[:, 3] - a[0, 3] if a.shape[1] == _STAMPED_COLUMNS else None
     if stamps is not None and not np.all(np.diff(stamps) > 0.0):
         i = int(np.argmax(np.diff(stamps) <= 0.0)) + 1
         raise PathFileError(f"{path}: pose {i}: t must be strictly increasing")

@@ -36,6 +36,7 @@ __all__ = ["SHAPES", "ShapeError", "make_path"]
 
 SHAPES: tuple[str, ...] = ("step", "square", "circle", "figure_eight", "trajectory1", "line")
 
+_MIN_POINTS = 5  # fewer points do not make a closed curved shape
 _TRAJECTORY1 = ((0.0, 0.0), (2.0, 0.0), (3.0, 1.0), (3.0, 2.0), (1.5, 3.0), (0.0, 2.0), (0.0, 0.0))
 
 
@@ -82,8 +83,8 @@ def make_path(shape: str, *, size: float = 1.0, heading: float = 0.0, steps: int
     elif shape == "trajectory1":
         xy = size * np.array(_TRAJECTORY1)
     else:
-        if int(points) < 5:
-            raise ShapeError(f"points must be >= 5, got {points!r}")
+        if int(points) < _MIN_POINTS:
+            raise ShapeError(f"points must be >= {_MIN_POINTS}, got {points!r}")
         s = np.linspace(0.0, 2.0 * math.pi, int(points))
         if shape == "circle":
             xy = size * np.column_stack((np.sin(s), 1.0 - np.cos(s)))

@@ -80,6 +80,8 @@ __all__ = ["CornerMode", "Reference", "Trajectory", "TrajectoryError"]
 CornerMode = Literal["blend", "impulse"]
 _CORNERS = ("blend", "impulse")
 _REPEAT_TOL = 1e-9  # [m] and [rad]: consecutive poses closer than this in x, y and yaw repeat
+_POSE_COLUMNS = 3  # x [m], y [m], yaw [rad]
+_MIN_CORNER_POSES = 3  # a corner is an interior pose: there is one from three poses on
 
 
 class TrajectoryError(ValueError):
@@ -231,7 +233,7 @@ class Trajectory:
     # -- construction ---------------------------------------------------------------------------
 
     @classmethod
-    def from_poses(
+    def from_poses(  # noqa: PLR0912, PLR0915 (the checks and the knots of one path, in order)
         cls,
         poses: np.ndarray | Sequence[Sequence[float]],
         stamps: np.ndarray | Sequence[float] | None = None,
@@ -279,7 +281,7 @@ class Trajectory:
             raise TrajectoryError(f"poses must be an (N, 3) array of numbers: {exc}") from None
         if p.size == 0:
             raise TrajectoryError("no poses: a trajectory needs at least one pose")
-        if p.ndim != 2 or p.shape[1] != 3:
+        if p.ndim != 2 or p.shape[1] != _POSE_COLUMNS:  # noqa: PLR2004 (a 2-D array, not a magic value)
             raise TrajectoryError(f"poses must have shape (N, 3) (x [m], y [m], yaw [rad]), got {p.shape}")
         if not np.isfinite(p).all():
             i = _first_bad_row(p)
@@ -314,7 +316,7 @@ class Trajectory:
         if corner == "blend" and k > 1:
             dt = np.diff(t)
             v = np.diff(p, axis=0) / dt[:, None]
-            if k > 2:
+            if k >= _MIN_CORNER_POSES:
                 dv = v[1:] - v[:-1]  # at the interior knots
                 need = np.maximum(np.hypot(dv[:, 0], dv[:, 1]) / max_accel, np.abs(dv[:, 2]) / max_yaw_accel)
                 room = np.minimum(dt[:-1], dt[1:])  # a ramp takes at most half of each neighbouring segment
@@ -371,7 +373,7 @@ class Trajectory:
 
     def corner_times(self, min_angle: float = math.radians(20.0)) -> np.ndarray:
         """Times [s] of the interior poses where the direction of travel turns by more than ``min_angle`` [rad]."""
-        if self._s.shape[0] < 3:
+        if self._s.shape[0] < _MIN_CORNER_POSES:
             return np.zeros(0)
         vin = self._v_in[1:-1, :2]
         vout = self._v_out[1:-1, :2]

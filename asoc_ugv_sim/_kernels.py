@@ -54,7 +54,7 @@ def _solve3_sym(a00, a01, a02, a11, a12, a22, b0, b1, b2, out):
 
 
 @njit(**_OPTS)
-def forward(phi, vel, alpha, tau, prm, pts, exact, acc, alpha_dot, omega):
+def forward(phi, vel, alpha, tau, prm, pts, exact, acc, alpha_dot, omega):  # noqa: PLR0915 (eq. (24) unrolled in one kernel: no calls in the hot loop)
     """Forward dynamics, eq. (24): body acceleration ``acc`` (3,) under wheel torques ``tau`` (2n,).
 
     Also writes ``alpha_dot`` (n,) [rad/s] and the wheel speeds ``omega`` (2n,) [rad/s]
@@ -133,7 +133,7 @@ def forward(phi, vel, alpha, tau, prm, pts, exact, acc, alpha_dot, omega):
 
 
 @njit(**_OPTS)
-def inverse(phi, vel, alpha, acc, prm, pts, exact, tau):
+def inverse(phi, vel, alpha, acc, prm, pts, exact, tau):  # noqa: PLR0915 (eqs. (27)-(31) unrolled in one kernel)
     """Inverse dynamics, eqs. (29)-(31): wheel torques ``tau`` (2n,) that give ``acc`` (3,).
 
     The body force is split over the casters by ``G# = G (G^T G)^-1`` (eq. (27)):

@@ -136,7 +136,7 @@ def poses_from_arrays(xy: np.ndarray, quat: np.ndarray, stamps_ns: np.ndarray) -
     return poses, stamps
 
 
-def poses_to_path(
+def poses_to_path(  # noqa: PLR0917 (the message classes are arguments: this module stays free of ROS imports)
     poses: np.ndarray, stamps: np.ndarray | None, frame_id: str, path_stamp_ns: int, path_cls: Any, pose_cls: Any
 ) -> Any:
     """Poses (N, 3) and optional stamps (N,) [s, relative] -> a ``nav_msgs/Path`` in ``frame_id``.

@@ -704,7 +704,7 @@ def print_summary(summary: dict[tuple[str, str], list[dict[str, Any]]], variants
 # -- main ----------------------------------------------------------------------------------------
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None) -> int:  # noqa: PLR0912, PLR0915 (the options and the rounds of one benchmark run)
     """Run the node benchmarks; returns the exit code."""
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true", help="short windows (10 s real time, 5 s latency, 5 s lock-step)")

@@ -61,7 +61,7 @@ def _find(frame: Any, names: tuple[str, ...]) -> Any:
     return None
 
 
-def _category(function: str, path: str) -> str:
+def _category(function: str, path: str) -> str:  # noqa: PLR0911 (one return per category, first match wins)
     if function == "_spin_events":
         # its own time is the EventsExecutor's spin_once, C++ that the sampler cannot see into
         return "EventsExecutor spin_once, C++ (idle wait, take, deserialize, dispatch)"
