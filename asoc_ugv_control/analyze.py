@@ -96,7 +96,7 @@ class BagAnalysis:
 def period_stats(times_s: np.ndarray) -> dict[str, float]:
     """Rate [Hz] = 1 / mean period, jitter = std of the period [ms], max period [ms]."""
     t = np.asarray(times_s, dtype=float)
-    if t.size < 3:  # noqa: PLR2004
+    if t.size < 3:  # noqa: PLR2004 (a period std needs two periods: three samples)
         return {"rate_hz": math.nan, "jitter_ms": math.nan, "max_period_ms": math.nan}
     dt = np.diff(np.sort(t))
     mean = float(np.mean(dt))
@@ -262,7 +262,7 @@ def _tracking_metrics(
     # which leaves out a start and a stop ramp of the trajectory's time scaling.
     speed_d = np.hypot(velocity_d[:, 0], velocity_d[:, 1])
     at_peak = np.flatnonzero(speed_d >= 0.99 * float(np.max(speed_d))) if np.max(speed_d) > 0 else np.zeros(0, int)
-    cruise = (float(t[at_peak[0]]), float(t[at_peak[-1]])) if at_peak.size >= 2 else None  # noqa: PLR2004
+    cruise = (float(t[at_peak[0]]), float(t[at_peak[-1]])) if at_peak.size >= 2 else None  # noqa: PLR2004 (a cruise is from one sample to another)
     try:
         common = {"velocity_d": velocity_d, "speed_window": cruise}
         m = tracking_metrics(t, pose, pose_d, velocity, desired_speed=desired_speed, alpha=alpha, **common)
@@ -373,13 +373,13 @@ def analyze_bag(  # noqa: PLR0915 (one pass over the open bag; its parts are the
         o_stamp = (odom.stamp_ns[o_idx] - base_stamp) * _NS
         o_log = (odom.log_time_ns[o_idx] - base_log) * _NS
         r_stamp = (ref.stamp_ns[r_idx] - base_stamp) * _NS
-        if r_stamp.size < 2 or o_stamp.size < 2:  # noqa: PLR2004
-            which = interface.ODOM_TOPIC if o_stamp.size < 2 else interface.REFERENCE_TOPIC  # noqa: PLR2004
+        if r_stamp.size < 2 or o_stamp.size < 2:  # noqa: PLR2004 (a rate needs two stamps)
+            which = interface.ODOM_TOPIC if o_stamp.size < 2 else interface.REFERENCE_TOPIC  # noqa: PLR2004 (a rate needs two stamps)
             msg = f"{path}: fewer than 2 distinct stamps on {which}"
             raise AnalysisError(msg)
         lo, hi = _tracking_window(reader, o_log, o_stamp, r_stamp, base_log, notes=notes)
         in_win = (o_stamp >= lo) & (o_stamp <= hi)
-        if np.count_nonzero(in_win) < 2:  # noqa: PLR2004
+        if np.count_nonzero(in_win) < 2:  # noqa: PLR2004 (an overlap needs two samples)
             msg = f"{path}: odometry and reference do not overlap in time (window {lo:.3f}..{hi:.3f} s of stamps)"
             raise AnalysisError(msg)
         sel = o_idx[in_win]
@@ -482,7 +482,7 @@ _ROWS: tuple[tuple[str, str, float], ...] = (
 def _fmt(value: float | None) -> str:
     if value is None or not math.isfinite(value):
         return "-"
-    if value != 0 and (abs(value) >= 1e5 or abs(value) < 1e-3):  # noqa: PLR2004
+    if value != 0 and (abs(value) >= 1e5 or abs(value) < 1e-3):  # noqa: PLR2004 (the range printed without an exponent)
         return f"{value:.3e}"
     return f"{value:.4g}"
 
@@ -525,10 +525,10 @@ def write_json(results: list[BagAnalysis], path: Path) -> None:
 
 def write_plots(results: list[BagAnalysis], out: Path) -> list[Path]:
     """PNG plots (XY, error, speed, heading, casters, torques) with every bag; returns the paths."""
-    import matplotlib as mpl  # noqa: PLC0415
+    import matplotlib as mpl  # noqa: PLC0415 (plotting stays out of the analysis: matplotlib is slow to import)
 
     mpl.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
+    import matplotlib.pyplot as plt  # noqa: PLC0415 (after mpl.use: the backend is chosen first)
 
     paths: list[Path] = []
 

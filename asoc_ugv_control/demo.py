@@ -40,7 +40,7 @@ def _default_config() -> Path:
     if here.exists():
         return here
     try:
-        from ament_index_python.packages import get_package_share_directory  # noqa: PLC0415
+        from ament_index_python.packages import get_package_share_directory  # noqa: PLC0415 (not installed: running from a source tree)
 
         return Path(get_package_share_directory("asoc_ugv")) / "config" / "asoc_ugv.yaml"
     except (ImportError, LookupError):
@@ -83,10 +83,10 @@ class _StatusWatcher:
     """Follows /controller/status and /odom from inside this process (rclpy)."""
 
     def __init__(self) -> None:
-        import rclpy  # noqa: PLC0415
-        from nav_msgs.msg import Odometry  # noqa: PLC0415
-        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: PLC0415
-        from std_msgs.msg import String  # noqa: PLC0415
+        import rclpy  # noqa: PLC0415 (lazy: rclpy is slow to import)
+        from nav_msgs.msg import Odometry  # noqa: PLC0415 (lazy: rclpy is slow to import)
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: PLC0415 (lazy: rclpy is slow to import)
+        from std_msgs.msg import String  # noqa: PLC0415 (lazy: rclpy is slow to import)
 
         self._rclpy = rclpy
         self.context = rclpy.context.Context()
@@ -271,7 +271,7 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as exc:
         print(exc, file=sys.stderr)
         return 1
-    from .analyze import main as analyze_main  # noqa: PLC0415
+    from .analyze import main as analyze_main  # noqa: PLC0415 (the analysis loads only once the runs are done)
 
     plots = run_dir / "analysis"
     code = analyze_main(

@@ -369,7 +369,7 @@ class PathBuilder:
         self._future = None
         try:
             return fut.result()
-        except Exception as exc:  # noqa: BLE001 - a bug in the worker must not end the control loop
+        except Exception as exc:  # noqa: BLE001 (a bug in the worker must not end the control loop)
             self._log([Event(logging.ERROR, f"path rejected: {type(exc).__name__}: {exc}")])
             return PreparedPath(why=str(exc))
 

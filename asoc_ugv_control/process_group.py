@@ -27,7 +27,7 @@ def isolated_ros_env(domain_id: int | None = None, base: Mapping[str, str] | Non
     Fast DDS's port mapping on every platform).
     """
     env = dict(os.environ if base is None else base)
-    env["ROS_DOMAIN_ID"] = str(random.randint(1, 100) if domain_id is None else domain_id)  # noqa: S311
+    env["ROS_DOMAIN_ID"] = str(random.randint(1, 100) if domain_id is None else domain_id)  # noqa: S311 (a DDS domain id, not a secret)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env.pop("ROS_LOCALHOST_ONLY", None)
     env["PYTHONUNBUFFERED"] = "1"
@@ -72,7 +72,7 @@ class ProcessGroup:
         """Start ``argv`` as member ``name`` in its own session, output to its log file."""
         log_path = self.log_dir / f"{name}.log"
         with log_path.open("wb") as handle:
-            proc = subprocess.Popen(  # noqa: S603
+            proc = subprocess.Popen(  # noqa: S603 (argv from our own callers, no shell)
                 argv,
                 stdout=handle,
                 stderr=subprocess.STDOUT,

@@ -360,7 +360,7 @@ def format_table(rows: list[Row]) -> str:
         cells.append(f"{r.peak_torque_nm:.3g}")
         body.append(cells)
     widths = [max(len(x) for x in col) for col in zip(head, *body, strict=True)]
-    line = lambda cells: " | ".join(c.ljust(w) for c, w in zip(cells, widths, strict=True)).rstrip()  # noqa: E731
+    line = lambda cells: " | ".join(c.ljust(w) for c, w in zip(cells, widths, strict=True)).rstrip()  # noqa: E731 (a one-line helper of this table)
     out = [line(head), "-+-".join("-" * w for w in widths)]
     out += [line(c) for c in body]
     return "\n".join(out)
@@ -434,7 +434,7 @@ def write_plots(out: Path, rows: list[Row]) -> list[Path]:  # noqa: PLR0915 (one
     import matplotlib  # noqa: PLC0415 (plotting stays out of the model and the loop)
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
+    import matplotlib.pyplot as plt  # noqa: PLC0415 (plotting stays out of the model and the loop)
 
     written: list[Path] = []
     corners = ("impulse", "blend")
@@ -484,7 +484,7 @@ def write_plots(out: Path, rows: list[Row]) -> list[Path]:  # noqa: PLR0915 (one
             ax.legend(fontsize=8)
         save(fig, name)
 
-    err = lambda r: np.hypot(r.pose[:, 0] - r.pose_d[:, 0], r.pose[:, 1] - r.pose_d[:, 1]) * 1e3  # noqa: E731
+    err = lambda r: np.hypot(r.pose[:, 0] - r.pose_d[:, 0], r.pose[:, 1] - r.pose_d[:, 1]) * 1e3  # noqa: E731 (a one-line helper of these plots)
     series("trajectory1", "fig7_trajectory1_error.png", "position error [mm]", err, log=True)
     series("step", "fig9_step_heading.png", "heading phi [rad]", lambda r: r.pose[:, 2], log=False)
     series(

@@ -210,11 +210,11 @@ def main(args: list[str] | None = None) -> int:
 
 
 def _send(opts: argparse.Namespace, poses: np.ndarray, stamps: np.ndarray | None, ros_argv: list[str]) -> int:
-    import rclpy  # noqa: PLC0415
-    from geometry_msgs.msg import PoseStamped  # noqa: PLC0415
-    from nav_msgs.msg import Path  # noqa: PLC0415
-    from rclpy.duration import Duration  # noqa: PLC0415
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: PLC0415
+    import rclpy  # noqa: PLC0415 (lazy: rclpy is slow to import, --help stays fast)
+    from geometry_msgs.msg import PoseStamped  # noqa: PLC0415 (lazy: rclpy is slow to import, --help stays fast)
+    from nav_msgs.msg import Path  # noqa: PLC0415 (lazy: rclpy is slow to import, --help stays fast)
+    from rclpy.duration import Duration  # noqa: PLC0415 (lazy: rclpy is slow to import, --help stays fast)
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: PLC0415 (lazy: rclpy is slow to import, --help stays fast)
 
     rclpy.init(args=ros_argv)
     node = rclpy.create_node("send_path")

@@ -172,9 +172,9 @@ def _run(
 ) -> int:
     """Start ROS, build and spin the node, wind down; returns the exit code."""
     import rclpy  # noqa: PLC0415 (lazy: rclpy is slow to import)
-    from rclpy.executors import ExternalShutdownException  # noqa: PLC0415
-    from rclpy.signals import SignalHandlerOptions  # noqa: PLC0415
-    from rclpy.task import Future  # noqa: PLC0415
+    from rclpy.executors import ExternalShutdownException  # noqa: PLC0415 (lazy: rclpy is slow to import)
+    from rclpy.signals import SignalHandlerOptions  # noqa: PLC0415 (lazy: rclpy is slow to import)
+    from rclpy.task import Future  # noqa: PLC0415 (lazy: rclpy is slow to import)
 
     from .node_params import NodeContext  # noqa: PLC0415 (imports rclpy)
 
@@ -250,7 +250,7 @@ def _wake_guard(node: Any, *, events: bool) -> Any:
     if events:
         # The EventsExecutor refuses guard conditions: this one is not the node's (triggering
         # it is harmless); the spin loop sees the stop future within its 0.1 s timeout.
-        from rclpy.guard_condition import GuardCondition  # noqa: PLC0415
+        from rclpy.guard_condition import GuardCondition  # noqa: PLC0415 (lazy: rclpy is slow to import)
 
         return GuardCondition(None, None, context=node.context)
     return node.create_guard_condition(lambda: None)
@@ -289,9 +289,9 @@ def _spin(node: Any, stop: Any, *, events: bool = True) -> None:
     ``spin_until_future_complete`` of the single-threaded one adds a done-callback to the
     future at every spin (ros2/rclpy#1371: memory grows by ~700 B per control step).
     """
-    import rclpy  # noqa: PLC0415
-    from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415
-    from rclpy.experimental import EventsExecutor  # noqa: PLC0415
+    import rclpy  # noqa: PLC0415 (lazy: rclpy is slow to import)
+    from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415 (lazy: rclpy is slow to import)
+    from rclpy.experimental import EventsExecutor  # noqa: PLC0415 (lazy: rclpy is slow to import)
 
     done = getattr(node, "done", None)
     executor = (EventsExecutor if events else SingleThreadedExecutor)(context=node.context)

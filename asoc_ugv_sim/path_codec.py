@@ -66,10 +66,10 @@ def decode_path(data: bytes, path_cls: Any = None) -> DecodedPath:
             decoded = _decode_path_strided(data)
             if decoded is not None:
                 return decoded
-        from rclpy.serialization import deserialize_message  # noqa: PLC0415
+        from rclpy.serialization import deserialize_message  # noqa: PLC0415 (lazy: the strided decoder needs no rclpy)
 
         if path_cls is None:
-            from nav_msgs.msg import Path as path_cls  # noqa: PLC0415,N813
+            from nav_msgs.msg import Path as path_cls  # noqa: PLC0415, N813 (lazy, and the name of the parameter it stands in for)
         msg = deserialize_message(data, path_cls)
     except (struct.error, ValueError, IndexError) as exc:
         if isinstance(exc, PathConversionError):

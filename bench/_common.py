@@ -136,7 +136,7 @@ def fit_line(xs: list[float], ys: list[float]) -> tuple[float, float, float]:
     mx = sum(xs) / n
     my = sum(ys) / n
     sxx = sum((x - mx) ** 2 for x in xs)
-    b = sum((x - mx) * (y - my) for x, y in zip(xs, ys)) / sxx
+    b = sum((x - mx) * (y - my) for x, y in zip(xs, ys, strict=True)) / sxx
     a = my - b * mx
-    worst = max(abs(y - (a + b * x)) / y for x, y in zip(xs, ys))
+    worst = max(abs(y - (a + b * x)) / y for x, y in zip(xs, ys, strict=True))
     return a, b, worst

@@ -116,7 +116,6 @@ def bench_four_casters(repeat: int, min_time: float, loop_steps: int) -> None:
     t_ref_fd = time_call(lambda: reference_forward(params, x0, tau, exact=True), repeat=repeat, min_time=min_time)
     t_ref_rk4 = time_call(lambda: dense_rk4_step(params, x0, tau, DT, True), repeat=repeat, min_time=min_time)
 
-    loop_us = t_loop.best * 1e6 / loop_steps
     print(f"## 4-caster Table II vehicle, exact model, dt = {DT:g} s  [us per call: best / median of {repeat}]")
     print(f"{'what':58s} {'best':>9s}   {'median':>9s}")
     print(f"{'forward dynamics, Python API (forward_dynamics)':58s} {t_fd.us()}")
@@ -154,9 +153,9 @@ def bench_casters(repeat: int, loop_steps: int, ns: tuple[int, ...]) -> None:
         tau = rng.uniform(-3.0, 3.0, 2 * n)
         zero = np.zeros(2 * n)
         xs = x0.copy()
-        t_loop = time_call(lambda: model.step(xs, zero, DT, loop_steps), repeat=repeat, number=1)  # noqa: B023
-        t_api = time_call(lambda: model.forward_dynamics(x0, tau), repeat=repeat, min_time=0.05)  # noqa: B023
-        t_ref = time_call(lambda: reference_forward(params, x0, tau, exact=True), repeat=repeat, min_time=0.05)  # noqa: B023
+        t_loop = time_call(lambda: model.step(xs, zero, DT, loop_steps), repeat=repeat, number=1)  # noqa: B023 (timed at once, inside the iteration)
+        t_api = time_call(lambda: model.forward_dynamics(x0, tau), repeat=repeat, min_time=0.05)  # noqa: B023 (timed at once, inside the iteration)
+        t_ref = time_call(lambda: reference_forward(params, x0, tau, exact=True), repeat=repeat, min_time=0.05)  # noqa: B023 (timed at once, inside the iteration)
         rows.append((n, t_loop.best / loop_steps, t_loop.median / loop_steps, t_api.best, t_ref.best))
     print(
         f"## cost against the number of casters n (evenly spaced, radius 0.415 m; best of {repeat}, median in brackets)"

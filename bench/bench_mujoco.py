@@ -422,7 +422,7 @@ def bench_batch(vehicle: MjVehicle, ours: AsocModel, start: InMotion, repeat: in
         for nthread, label in ((0, "calling thread"), (1, "pool of 1 thread"), (2, "pool of 2 threads")):
             with rollout.Rollout(nthread=nthread) as pool:
                 datas = [mujoco.MjData(model) for _ in range(max(1, nthread))]
-                t = time_call(lambda: pool.rollout(model, datas, init, ctrl, state=state_out),  # noqa: B023
+                t = time_call(lambda: pool.rollout(model, datas, init, ctrl, state=state_out),  # noqa: B023 (timed at once, inside the iteration)
                               repeat=repeat, number=1)
             best_mj[nbatch] = max(best_mj.get(nbatch, 0.0), nbatch * batch_steps / t.best)
             print(_rate(f"MuJoCo rollout, {nbatch:4d} copies, {label}", nbatch * batch_steps, t))

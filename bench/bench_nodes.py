@@ -268,7 +268,7 @@ def _diag_series(
     return [(t, float(v[key])) for t, v in samples if t0 <= t <= t1 and key in v]
 
 
-class BenchFailure(RuntimeError):
+class BenchFailure(RuntimeError):  # noqa: N818 (a failed benchmark run, not an error of the code)
     """A node died or never got going: the figures cannot be measured."""
 
 
@@ -513,7 +513,7 @@ def run_probe(args: argparse.Namespace) -> int:
             lat = []
             negative = 0
             answered = 0
-            for stamp, esrc in zip(self.err_stamps, self.err_src):
+            for stamp, esrc in zip(self.err_stamps, self.err_src, strict=False):
                 k = round(stamp / (LOCKSTEP_PERIOD * 1e9))
                 if not (lo <= k <= hi) or stamp not in self.sent:
                     continue
@@ -668,7 +668,7 @@ def print_lockstep(r: dict[str, Any]) -> None:
 
 def print_summary(summary: dict[tuple[str, str], list[dict[str, Any]]], variants: list[str]) -> None:
     """Medians over the rounds, per variant (each figure from runs interleaved in time)."""
-    med = lambda xs: float(np.median(xs)) if xs else float("nan")  # noqa: E731
+    med = lambda xs: float(np.median(xs)) if xs else float("nan")  # noqa: E731 (a one-line helper of this summary)
     print("## summary over rounds (medians; the runs of the variants alternated in time)")
     for variant in variants:
         parts = []

@@ -382,10 +382,7 @@ def main(argv: list[str] | None = None) -> int:
         return run_echo(args)
     if args.role == "source":
         return run_source(args)
-    if args.executor == "both" and args.role == "orchestrator":
-        executors = ["single", "events"]
-    else:
-        executors = [args.executor]
+    executors = ["single", "events"] if args.executor == "both" and args.role == "orchestrator" else [args.executor]
     domain_id = args.domain_id if args.domain_id is not None else 1 + os.getpid() % 100
     env = ros_env(domain_id)
     print_header("bench_rclpy_floor: two bare rclpy processes, Odometry at 200 Hz -> Float64MultiArray(8) back",
@@ -412,7 +409,7 @@ def main(argv: list[str] | None = None) -> int:
         for executor, rs in results.items():
             if not rs:
                 continue
-            med = lambda key, sub=None: float(np.median([r[key][sub] if sub else r[key] for r in rs]))  # noqa: E731
+            med = lambda key, sub=None, rs=rs: float(np.median([r[key][sub] if sub else r[key] for r in rs]))  # noqa: E731 (a one-line helper of this print)
             print(f"{executor:7s} latency p50 {med('latency', 'p50'):6.0f} us, p99 {med('latency', 'p99'):7.0f} us, "
                   f"max {med('latency', 'max'):7.0f} us; CPU source {med('cpu_source_pct'):5.1f} %, echo "
                   f"{med('cpu_echo_pct'):5.1f} %; lost {sum(r['lost'] for r in rs)} of {sum(r['sent'] for r in rs)}; "

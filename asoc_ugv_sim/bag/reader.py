@@ -188,7 +188,7 @@ class BagReader:
             qos_text = ch.metadata.get("offered_qos_profiles", "")
             try:
                 qos = tuple(parse_qos(qos_text)) if qos_text else ()
-            except Exception:  # noqa: BLE001  QoS is informative; keep the topic readable
+            except Exception:  # noqa: BLE001 (QoS is informative; keep the topic readable)
                 qos = ()
             self.topics[ch.topic] = TopicInfo(
                 ch.topic,

@@ -110,7 +110,7 @@ def scan_records(path: Path) -> McapScan:
                 inner = breakup_chunk(record, validate_crc=True) if isinstance(record, Chunk) else [record]
             except StopIteration:
                 break
-            except Exception as exc:  # noqa: BLE001  any damage ends the readable part
+            except Exception as exc:  # noqa: BLE001 (any damage ends the readable part)
                 result.error = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
                 break
             if isinstance(record, Chunk):

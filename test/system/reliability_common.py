@@ -63,7 +63,7 @@ class Received:
 
     def since(self, t_monotonic: float) -> list[Any]:
         """Messages whose callback ran at or after ``t_monotonic``."""
-        return [m for m, t in zip(self.messages, self.local_s) if t >= t_monotonic]
+        return [m for m, t in zip(self.messages, self.local_s, strict=False) if t >= t_monotonic]
 
     def received_after(self, t_ns: int) -> list[tuple[int, Any]]:
         """(reception time [ns], message) of the messages the middleware received at or after ``t_ns``.
@@ -71,7 +71,7 @@ class Received:
         Latencies are measured with these times (system clock, taken when the message
         arrived), not with the callback times, which lag when the probe's Python is busy.
         """
-        return [(t, m) for m, t in zip(list(self.messages), list(self.received_ns)) if t >= t_ns]
+        return [(t, m) for m, t in zip(list(self.messages), list(self.received_ns), strict=False) if t >= t_ns]
 
 
 class Probe:
@@ -193,10 +193,7 @@ def make_path(
         ps.header.stamp.sec, ps.header.stamp.nanosec = divmod(t0 + off, 1_000_000_000)
         ps.pose.position.x = float(x)
         ps.pose.position.y = float(y)
-        if quaternions is not None:
-            q = quaternions[i]
-        else:
-            q = (0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw))
+        q = quaternions[i] if quaternions is not None else (0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw))
         ps.pose.orientation.x, ps.pose.orientation.y, ps.pose.orientation.z, ps.pose.orientation.w = map(float, q)
         out.append(ps)
     msg.poses = out

@@ -117,7 +117,7 @@ def test_setup_with_a_broken_environment_says_how_to_fix_it(tmp_path: Path) -> N
     fake = venv_bin / "python"
     fake.write_text(f"#!/bin/sh\nexec {sys.executable} -I -S -c 'import rclpy' \"$@\"\n")
     fake.chmod(0o755)
-    digest = subprocess.run(
+    digest = subprocess.run(  # noqa: S602 (a fixed pipeline of our own, no input)
         "cat requirements.txt setup.py | sha256sum | cut -d' ' -f1",
         shell=True,
         cwd=root,
@@ -156,5 +156,5 @@ def test_run_demo_stopped_by_sigterm_leaves_no_process_behind(tmp_path: Path) ->
     out, _ = demo.communicate(timeout=60)
     assert demo.returncode == 1, out
     assert "stopped by signal" in out
-    gone, alive = psutil.wait_procs(children, timeout=20)
+    _gone, alive = psutil.wait_procs(children, timeout=20)
     assert not alive, alive

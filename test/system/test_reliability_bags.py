@@ -171,7 +171,7 @@ def _record_until_full(processes: Processes, tmp_path: Path, out_dir: Path, pref
     return code, processes.log("recorder"), bag, np.array(sent), t_end
 
 
-def _check_full_disk(
+def _check_full_disk(  # noqa: PLR0917 (the outcome of _record_until_full, unpacked)
     code: int | None, log: str, bag: Path, sent: np.ndarray, t_end: float, tmp_path: Path, why: str
 ) -> None:
     print(f"full disk: recorder exit {code} after {len(sent)} messages sent; last line: "

@@ -92,8 +92,8 @@ class Sim:
         t_brake = t_zero = None
         with self.probe.lock:
             samples = self.joints.received_after(t_ns)
-        for ts, (e, w) in samples:
-            e, w = np.asarray(e), np.asarray(w)
+        for ts, (e_raw, w_raw) in samples:
+            e, w = np.asarray(e_raw), np.asarray(w_raw)
             if t_brake is None and _is_brake(e, w):
                 t_brake = (ts - t_ns) * 1e-9
             if t_zero is None and not np.any(e):
@@ -168,7 +168,7 @@ def sim(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Sim]:
 def _diag_last(sim: Sim) -> None:
     # keep only the simulator's DiagnosticArrays in the record (the keep() above maps others to None)
     with sim.probe.lock:
-        pairs = [(m, t) for m, t in zip(sim.diag.messages, sim.diag.local_s) if m is not None]
+        pairs = [(m, t) for m, t in zip(sim.diag.messages, sim.diag.local_s, strict=False) if m is not None]
         sim.diag.messages[:] = [m for m, _ in pairs]
         sim.diag.local_s[:] = [t for _, t in pairs]
 

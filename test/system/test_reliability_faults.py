@@ -30,6 +30,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 from conftest import CONFIG, Processes, executable
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
@@ -85,7 +86,7 @@ def test_controller_killed_at_speed_brakes_within_the_timeout_and_the_vehicle_st
         kill_ns = time.time_ns()
         ctl.send_signal(signal.SIGKILL)
         assert ctl.wait(timeout=10) == -signal.SIGKILL
-        before = [o for t, o in zip(odom.received_ns, odom.messages) if t < kill_ns]
+        before = [o for t, o in zip(odom.received_ns, odom.messages, strict=False) if t < kill_ns]
         x0, speed0 = before[-1][1], before[-1][3]  # the last state received before the kill
         # the applied torque, as the simulator reports it, becomes the (saturated) brake
         def braking(e: list[float]) -> bool:
@@ -159,7 +160,8 @@ def test_simulator_killed_controller_goes_stale_then_resumes_on_a_new_path(proce
         # The controller discovers the new publishers 0.5 to 2 s after they appear: wait until its
         # diagnostics (1 s period) show that it reads fresh odometry (stale_ticks stops growing).
         def fresh() -> bool:
-            ticks = [int(v) for v, t in zip(stale_ticks.messages, stale_ticks.local_s) if v is not None and t > t_back]
+            samples = zip(stale_ticks.messages, stale_ticks.local_s, strict=False)
+            ticks = [int(v) for v, t in samples if v is not None and t > t_back]
             return len(ticks) >= 2 and ticks[-1] == ticks[-2]
 
         assert wait(fresh, 20.0), (stale_ticks.messages[-5:], processes.log("controller")[-1500:])
@@ -243,15 +245,12 @@ def test_recorder_killed_mid_run_loses_at_most_the_last_flush_and_recovers(
         assert all(processes.get(n).proc.poll() is None for n in ("simulator", "controller"))
         # reception times by the middleware (system clock), not when the probe's Python got to them
         with probe.lock:
-            pairs = list(zip(odom.messages, odom.received_ns))
+            pairs = list(zip(odom.messages, odom.received_ns, strict=False))
         must = {s for s, t in pairs if t < kill_ns - (FLUSH_PERIOD + 1.0) * 1e9}
         seen_before_kill = {s for s, t in pairs if t < kill_ns}
 
-    try:
+    with pytest.raises(BagTruncatedError, match="recorder --recover"):  # a killed recorder's bag is not complete
         BagReader(bag).open()
-        raise AssertionError("a killed recorder's bag opened as complete")
-    except BagTruncatedError as exc:
-        assert "recorder --recover" in str(exc)
     r = subprocess.run(
         [executable("recorder"), "--recover", str(bag)], capture_output=True, text=True, timeout=60, check=False
     )

@@ -17,6 +17,7 @@ own session, SIGINT -> SIGTERM -> SIGKILL on teardown) as the ``processes`` fixt
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import re
@@ -257,7 +258,6 @@ def test_repeated_consecutive_poses_are_dropped(system: System) -> None:
     p = system.pose()
     a, b, c = (p[0], p[1], 0.0), (p[0] + 0.5, p[1], 0.0), (p[0] + 1.0, p[1], 0.0)
     tracking = system.log().count("tracking ")
-    log_at = len(system.log())
     t = system.send(make_path([a, a, b, b, b, c, c]))  # untimed (every pose carries the path's stamp)
     assert system.wait_status(t, lambda st: st == "tracking"), system.log()[-1500:]
     assert system.wait_log_count("tracking ", tracking + 1)
@@ -275,7 +275,6 @@ def test_stamps_going_backwards_or_repeating_fall_back_to_nominal_speed_with_a_w
     p = system.pose()
     poses = [(p[0] + 0.5 * k, p[1], 0.0) for k in range(4)]
     tracking = system.log().count("tracking ")
-    log_at = len(system.log())
     t = system.send(make_path(poses, stamps_s=stamps))
     assert system.wait_status(t, lambda st: st == "tracking"), system.log()[-1500:]
     assert system.wait_log_count("tracking ", tracking + 1)
@@ -363,7 +362,7 @@ def test_path_of_100000_poses_does_not_stall_the_control_loop(system: System, tm
     a_ns, b_ns = int(src[i]), int(src[i + 1])
     ticks = np.array(system.vehicle.publish_ns)
     witness_s = 0.0
-    for v0, v1 in zip(ticks[:-1], ticks[1:]):
+    for v0, v1 in itertools.pairwise(ticks):
         if v0 < b_ns and v1 > a_ns:
             witness_s = max(witness_s, (min(b_ns, v1) - max(a_ns, v0)) * 1e-9)
     own_s = (b_ns - a_ns) * 1e-9 - max(dds_s, witness_s)

@@ -310,8 +310,8 @@ def test_killed_writer_loses_only_what_was_not_flushed(tmp_path: Path, compressi
     assert meta["custom_data"]["asoc_ugv.state"] == "recovered"
     assert meta["message_count"] == 300
     assert not recover_bag(path).recovered  # complete now: nothing to do
+    shutil.copy(report.backup, path / "crash_0.mcap")
     with pytest.raises(BagExistsError):  # a second recovery of a truncated copy keeps the first backup
-        shutil.copy(report.backup, path / "crash_0.mcap")
         recover_bag(path)
 
 

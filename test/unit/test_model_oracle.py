@@ -69,7 +69,7 @@ class Vehicle:
     L_S: float
     L_O: float
     r: float
-    j_W: float
+    j_W: float  # noqa: N815 (the paper's name)
     k: float
     p: np.ndarray  # (n, 2) mounting points in the body frame
 
@@ -399,7 +399,7 @@ def test_paper_model_departs_from_oracle_at_speed(n: int) -> None:
     # REL_TOL; docs/model.md ("Two variants") gives a median of ~44 % on the Table II vehicle.
     rng = np.random.default_rng(300 + n)
     errors = []
-    for trial in range(20):
+    for _trial in range(20):
         params = VehicleParams.table2() if n == 4 else random_params(rng, n)
         v = Vehicle.of(params)
         paper = AsocModel(params, variant="paper")

@@ -97,7 +97,7 @@ def test_path_round_trip_unwraps_and_names_bad_poses() -> None:
     bad = poses_to_path(poses, None, "odom", 0, PathMsg, PoseStamped)
     bad.poses[2].pose.orientation.z = 0.0
     bad.poses[2].pose.orientation.w = 0.0
-    with pytest.raises(PathConversionError, match="pose 2: quaternion .* zero norm"):
+    with pytest.raises(PathConversionError, match=r"pose 2: quaternion .* zero norm"):
         path_to_poses(bad)
     bad = poses_to_path(poses, None, "odom", 0, PathMsg, PoseStamped)
     bad.poses[1].pose.position.y = float("inf")
@@ -291,7 +291,7 @@ def test_decode_path_finds_a_foreign_pose_frame_and_bad_values_by_index() -> Non
         assert decode_path(serialize_message(msg), Path).first_pose_frame_not_in(("", "odom")) == (3, other)
     msg.poses[3].header.frame_id = "odom"
     msg.poses[2].pose.orientation.w = 0.0  # with x = y = z = 0: zero norm
-    with pytest.raises(PathConversionError, match="pose 2: quaternion .* has zero norm"):
+    with pytest.raises(PathConversionError, match=r"pose 2: quaternion .* has zero norm"):
         decode_path(serialize_message(msg), Path)
     msg.poses[2].pose.orientation.w = 1.0
     msg.poses[4].pose.position.x = float("inf")

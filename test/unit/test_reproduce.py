@@ -79,7 +79,7 @@ def test_study_model_mismatch_findings(study: dict[tuple[str, str, str, str], di
     # swivelling caster, ~m b alpha_dot u / L_O, against the soft K_P = 3), worse than the
     # kinematic baseline, while the exact-model controller on that plant is back to the
     # millimetre level of a matching model.
-    rms = lambda *k: study[("step", "blend", *k)]["rms_position_error_m"]  # noqa: E731
+    rms = lambda *k: study[("step", "blend", *k)]["rms_position_error_m"]  # noqa: E731 (a one-line lookup of this test)
     assert rms("exact", "id_paper") > 0.1  # measured ~240 mm
     assert rms("exact", "id_paper") > 10 * rms("exact", "kinematic")
     assert rms("exact", "id_exact") < 5e-3  # measured ~2.8 mm (zero-order hold)
@@ -92,7 +92,7 @@ def test_study_corner_handling_findings(study: dict[tuple[str, str, str, str], d
     # Corners as given (velocity jumps, no impulse fed forward): the ID loop meets each jump
     # as a velocity error of |dV| and corrects it with e'' + e' + 3e = 0, slowly: metres of
     # error on the step. The kinematic controller's servo follows the jump within ~14 ms.
-    t1 = lambda corner, ctrl: study[("trajectory1", corner, "paper", ctrl)]["rms_position_error_m"]  # noqa: E731
+    t1 = lambda corner, ctrl: study[("trajectory1", corner, "paper", ctrl)]["rms_position_error_m"]  # noqa: E731 (a one-line lookup of this test)
     assert t1("impulse", "id_paper") > 10 * t1("impulse", "kinematic")
     # Blended corners: the paper's ordering (ID better than kinematic) holds
     assert t1("blend", "kinematic") > t1("blend", "id_paper")
