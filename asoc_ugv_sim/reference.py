@@ -16,7 +16,7 @@ import numpy as np
 from .model import AsocModel
 from .params import VehicleParams
 
-__all__ = ["PaperMatrices", "paper_matrices", "reference_forward", "reference_inverse"]
+__all__ = ["PaperMatrices", "paper_matrices", "reference_derivative", "reference_forward", "reference_inverse"]
 
 
 def _block_diag(blocks: list[np.ndarray]) -> np.ndarray:
@@ -119,8 +119,12 @@ def paper_matrices(params: VehicleParams, x: np.ndarray) -> PaperMatrices:
     )
 
 
-def reference_forward(params: VehicleParams, x: np.ndarray, tau: np.ndarray, *, exact: bool) -> np.ndarray:
-    """Eqs. (24)-(26), plus ``- S g`` inside the bracket for the exact model (docs/model.md, "Two variants")."""
+def reference_derivative(params: VehicleParams, x: np.ndarray, tau: np.ndarray, *, exact: bool) -> np.ndarray:
+    """The state derivative ``dx/dt`` (6 + 3n,) from one build of the dense matrices: eqs. (24)-(26), (1)-(5).
+
+    The body acceleration is eq. (24) (plus ``- S g`` inside the bracket for the exact model,
+    docs/model.md, "Two variants"); the caster and wheel rates come from the same matrices.
+    """
     P = paper_matrices(params, x)
     xdot = AsocModel(params).split(x)[1]
     R_inv = np.linalg.inv(P.R)
@@ -130,7 +134,14 @@ def reference_forward(params: VehicleParams, x: np.ndarray, tau: np.ndarray, *, 
     rhs = R_inv @ P.K @ tau - Z @ xdot
     if exact:
         rhs = rhs - P.S @ P.g
-    return Y @ rhs  # eq. (24)
+    acc = Y @ rhs  # eq. (24)
+    omega = P.A @ P.G @ xdot  # eqs. (1), (3): wheel speeds
+    return np.concatenate((xdot, acc, P.alpha_dot, omega))
+
+
+def reference_forward(params: VehicleParams, x: np.ndarray, tau: np.ndarray, *, exact: bool) -> np.ndarray:
+    """Eqs. (24)-(26): the body acceleration (3,); ``- S g`` added for the exact model (docs/model.md)."""
+    return reference_derivative(params, x, tau, exact=exact)[3:6]
 
 
 def reference_inverse(params: VehicleParams, x: np.ndarray, accel: np.ndarray, *, exact: bool) -> np.ndarray:

@@ -30,7 +30,7 @@ import numpy as np
 from _common import fit_line, print_header, time_call
 
 from asoc_ugv_sim import AsocModel, VehicleParams
-from asoc_ugv_sim.reference import paper_matrices, reference_forward
+from asoc_ugv_sim.reference import reference_derivative, reference_forward
 
 DT = 1e-3  # [s], the simulator's physics step
 
@@ -51,24 +51,8 @@ def evenly_spaced(n: int, radius: float = 0.415) -> VehicleParams:
 
 
 def dense_derivative(params: VehicleParams, x: np.ndarray, tau: np.ndarray, exact: bool) -> np.ndarray:
-    """dx/dt from one build of the paper's dense matrices: eqs. (24)-(26) and (1)-(5).
-
-    The same lines as ``reference.reference_forward`` (checked against it below),
-    written out here so that the caster and wheel rates come from the same
-    matrices instead of a second build.
-    """
-    P = paper_matrices(params, x)
-    xdot = x[3:6]
-    R_inv = np.linalg.inv(P.R)
-    inertia = R_inv @ P.J_W @ P.A + P.B @ P.E
-    Y = np.linalg.solve(P.M + P.G.T @ P.D_inv @ inertia @ P.G, P.G.T @ P.D_inv)  # eq. (25)
-    Z = (R_inv @ P.J_W @ P.A_dot + P.B @ P.E_dot) @ P.G + inertia @ P.G_dot  # eq. (26)
-    rhs = R_inv @ P.K @ tau - Z @ xdot
-    if exact:
-        rhs = rhs - P.S @ P.g
-    acc = Y @ rhs  # eq. (24)
-    omega = P.A @ P.G @ xdot  # eqs. (1), (3): wheel speeds
-    return np.concatenate((xdot, acc, P.alpha_dot, omega))
+    """dx/dt from one build of the paper's dense matrices: eqs. (24)-(26) and (1)-(5)."""
+    return reference_derivative(params, x, tau, exact=exact)
 
 
 def dense_rk4_step(params: VehicleParams, x: np.ndarray, tau: np.ndarray, dt: float, exact: bool) -> np.ndarray:

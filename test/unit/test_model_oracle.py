@@ -44,6 +44,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
+from vehicles import random_params
 
 from asoc_ugv_sim.model import AsocModel
 from asoc_ugv_sim.params import VehicleParams
@@ -236,29 +237,6 @@ def oracle_accelerations(v: Vehicle, q: np.ndarray, qd: np.ndarray, tau: np.ndar
 
 
 # -- random vehicles and states ------------------------------------------------------------
-
-
-def random_params(rng: np.random.Generator, n: int) -> VehicleParams:
-    """A random but physical vehicle: random mountings (radii 0.2-0.6 m), L_S/(2 L_O) != 1."""
-    while True:
-        angle = np.sort(rng.uniform(0.0, 2.0 * np.pi, n))
-        gaps = np.diff(np.concatenate((angle, angle[:1] + 2.0 * np.pi)))
-        if gaps.min() > 0.3:
-            break
-    return VehicleParams(
-        chassis_mass=float(rng.uniform(1.0, 20.0)),
-        chassis_inertia=float(rng.uniform(0.05, 2.0)),
-        caster_mass=float(rng.uniform(1.0, 10.0)),
-        caster_inertia=float(rng.uniform(0.01, 0.3)),
-        caster_com_offset=float(rng.uniform(0.0, 0.1)),
-        wheel_split=float(rng.uniform(0.15, 0.4)),
-        caster_offset=float(rng.uniform(0.05, 0.2)),
-        wheel_radius=float(rng.uniform(0.04, 0.15)),
-        wheel_inertia=float(rng.uniform(0.0, 0.01)),
-        gear_ratio=float(rng.uniform(0.5, 20.0)),
-        caster_mount_radius=tuple(float(x) for x in rng.uniform(0.2, 0.6, n)),
-        caster_mount_angle=tuple(float(x) for x in angle),
-    )
 
 
 def random_state(rng: np.random.Generator, v: Vehicle, speed: float, yaw_rate: float) -> tuple[np.ndarray, np.ndarray]:
