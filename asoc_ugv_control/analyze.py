@@ -54,6 +54,7 @@ from asoc_ugv_sim.bag.views import (
 )
 from asoc_ugv_sim.model import wrap_angle as wrap
 
+from .bag_animation import add_animation_arguments, animation_argument_error, write_animations
 from .metrics import MetricsError, tracking_metrics
 
 __all__ = [
@@ -628,6 +629,7 @@ def _parser() -> argparse.ArgumentParser:
         "--torque-limit", type=float, help="torque limit [N m] for the saturation count (default: bag metadata)"
     )
     p.add_argument("--no-plots", action="store_true", help="do not write PNG plots")
+    add_animation_arguments(p)
     return p
 
 
@@ -642,6 +644,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if args.torque_limit is not None and not args.torque_limit > 0:
         print("analyze: --torque-limit must be > 0 [N m]", file=sys.stderr)
+        return 2
+    if (problem := animation_argument_error(args)) is not None:
+        print(f"analyze: {problem}", file=sys.stderr)
         return 2
     results = []
     for k, bag in enumerate(args.bags):
@@ -671,6 +676,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.out and not args.no_plots:
         for p in write_plots(results, args.out):
             print(f"plot: {p}")
+    if args.animate is not None:
+        return write_animations(results, args)
     return 0
 
 
