@@ -30,6 +30,7 @@ setup(
             "send_path = asoc_ugv_control.send_path:main",
             "recorder = asoc_ugv_sim.recorder_node:main",
             "replay = asoc_ugv_sim.replay_node:main",
+            "viewer = asoc_ugv_control.viewer_node:main",
             # Offline tools
             "analyze = asoc_ugv_control.analyze:main",
             "reproduce = asoc_ugv_control.reproduce:main",

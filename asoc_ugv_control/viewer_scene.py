@@ -38,6 +38,7 @@ __all__ = [
     "TRACKING_CHANNEL",
     "TRACKING_SCHEMA",
     "LiveView",
+    "LiveViewError",
     "scene_update",
 ]
 
@@ -171,6 +172,10 @@ def scene_update(
     return fg.SceneUpdate(entities=entities)
 
 
+class LiveViewError(RuntimeError):
+    """The Foxglove WebSocket server cannot start (port in use, unknown address)."""
+
+
 class LiveView:
     """A Foxglove WebSocket server with the view's channels (module docstring); ``close()`` stops it.
 
@@ -178,6 +183,11 @@ class LiveView:
     ----------
     host, port
         Address to listen on (port 0: any free port; :attr:`port` tells which).
+
+    Raises
+    ------
+    LiveViewError
+        The server cannot listen there.
     """
 
     def __init__(self, host: str = "127.0.0.1", port: int = 8765) -> None:
@@ -186,7 +196,11 @@ class LiveView:
 
         self._fg = _fg()
         self.context = foxglove.Context()  # its own, so that two views in a process do not share channels
-        self.server = foxglove.start_server(name="asoc_ugv viewer", host=host, port=port, context=self.context)
+        try:
+            self.server = foxglove.start_server(name="asoc_ugv viewer", host=host, port=port, context=self.context)
+        except RuntimeError as exc:  # the SDK's FoxgloveError
+            msg = f"cannot serve on {host}:{port}: {exc}"
+            raise LiveViewError(msg) from None
         self.scene = SceneUpdateChannel(SCENE_CHANNEL, context=self.context)
         self.tf = FrameTransformsChannel(TF_CHANNEL, context=self.context)
         self.tracking = foxglove.Channel(TRACKING_CHANNEL, schema=TRACKING_SCHEMA, context=self.context)
