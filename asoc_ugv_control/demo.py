@@ -24,7 +24,9 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from asoc_ugv_sim import interface
+from asoc_ugv_sim.params import ParameterError, load_vehicle_params
 
+from .bag_animation import vehicle_metadata
 from .process_group import ProcessGroup, isolated_ros_env
 
 __all__ = ["main"]
@@ -64,6 +66,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=Path("out/demo"), help="output directory (a new run folder inside)")
     p.add_argument("--timeout", type=float, default=300.0, help="wall-clock limit per run [s]")
     p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: random in 1..100)")
+    p.add_argument("--no-animation", action="store_true", help="do not write analysis/animation.gif")
+    p.add_argument("--viewer", action="store_true",
+                   help="also start the live 3D view (Foxglove WebSocket on ws://localhost:8765)")
     return p
 
 
@@ -163,6 +168,7 @@ def _run_one(args: argparse.Namespace, controller: str, run_dir: Path, params: P
     }
     if args.torque_limit > 0:
         meta["torque_limit"] = args.torque_limit
+    meta.update(vehicle_metadata(load_vehicle_params(params)))  # the animation draws this vehicle
     rec_argv = [_bin("recorder"), "--output", str(bag)]
     for key, value in meta.items():
         rec_argv += ["--meta", f"{key}={value}"]
@@ -173,6 +179,8 @@ def _run_one(args: argparse.Namespace, controller: str, run_dir: Path, params: P
         group.start("recorder", rec_argv)
         group.start("simulator", sim_argv)
         group.start("controller", ctl_argv)
+        if args.viewer:
+            group.start("viewer", [_bin("viewer"), *ros])
         watcher = _StatusWatcher()
         try:
             # The path is transient local, but send_path exits once its subscribers have it:
@@ -213,7 +221,7 @@ def _run_one(args: argparse.Namespace, controller: str, run_dir: Path, params: P
         finally:
             watcher.close()
         # Stop in order: the controller first (zero torque on exit), the recorder last.
-        for name in ("controller", "simulator", "recorder"):
+        for name in (("viewer",) if args.viewer else ()) + ("controller", "simulator", "recorder"):
             code = group.stop(name)
             if code not in (0, None):
                 raise SystemExit(f"run_demo: {name} exited with code {code} on shutdown:\n{group.get(name).log(3000)}")
@@ -251,6 +259,11 @@ def main(argv: list[str] | None = None) -> int:
     if not args.speed > 0:
         print("run_demo: --speed must be > 0 [m/s]", file=sys.stderr)
         return 2
+    try:
+        load_vehicle_params(params)
+    except ParameterError as exc:
+        print(f"run_demo: {exc}", file=sys.stderr)
+        return 2
     stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
     run_dir = args.out / f"run_{stamp}"
     run_dir.mkdir(parents=True, exist_ok=False)
@@ -263,7 +276,8 @@ def main(argv: list[str] | None = None) -> int:
     from .analyze import main as analyze_main  # noqa: PLC0415
 
     plots = run_dir / "analysis"
-    code = analyze_main([*map(str, bags), "--labels", *controllers, "--out", str(plots), "--desired-speed", str(args.speed)])
+    animate = [] if args.no_animation else ["--animate", str(plots / "animation.gif")]
+    code = analyze_main([*map(str, bags), "--labels", *controllers, "--out", str(plots), "--desired-speed", str(args.speed), *animate])
     if code != 0:
         print(f"run_demo: analysis failed with code {code}", file=sys.stderr)
         return 1
@@ -271,7 +285,7 @@ def main(argv: list[str] | None = None) -> int:
     for bag in bags:
         print(f"  {bag}")
     print(f"plots and metrics: {plots}")
-    for png in sorted(plots.glob("*.png")):
+    for png in sorted([*plots.glob("*.png"), *plots.glob("*.gif")]):
         print(f"  {png}")
     return 0
 
