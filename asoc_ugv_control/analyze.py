@@ -54,7 +54,7 @@ from asoc_ugv_sim.bag.views import (
 )
 from asoc_ugv_sim.model import wrap_angle as wrap
 
-from .bag_animation import add_animation_arguments, animation_argument_error, write_animations
+from .bag_animation import add_animation_arguments, write_animations
 from .metrics import MetricsError, tracking_metrics
 
 __all__ = [
@@ -645,9 +645,6 @@ def main(argv: list[str] | None = None) -> int:
     if args.torque_limit is not None and not args.torque_limit > 0:
         print("analyze: --torque-limit must be > 0 [N m]", file=sys.stderr)
         return 2
-    if (problem := animation_argument_error(args)) is not None:
-        print(f"analyze: {problem}", file=sys.stderr)
-        return 2
     results = []
     for k, bag in enumerate(args.bags):
         try:
@@ -676,9 +673,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.out and not args.no_plots:
         for p in write_plots(results, args.out):
             print(f"plot: {p}")
-    if args.animate is not None:
-        return write_animations(results, args)
-    return 0
+    return write_animations(results, args)
 
 
 if __name__ == "__main__":

@@ -32,7 +32,6 @@ if TYPE_CHECKING:
 __all__ = [
     "VEHICLE_PREFIX",
     "add_animation_arguments",
-    "animation_argument_error",
     "read_path_xy",
     "run_arrays",
     "vehicle_from_custom_data",
@@ -118,32 +117,36 @@ def run_arrays(result: BagAnalysis, notes: list[str] | None = None) -> RunArrays
                      title=result.label)  # fmt: skip
 
 
+def _positive(text: str) -> float:
+    value = float(text)
+    if not value > 0:
+        msg = f"must be > 0, got {text}"
+        raise argparse.ArgumentTypeError(msg)
+    return value
+
+
+def _gif_path(text: str) -> str:
+    if text and Path(text).suffix.lower() != ".gif":
+        msg = f"the animation is a GIF (a path ending in .gif), got {text}"
+        raise argparse.ArgumentTypeError(msg)
+    return text
+
+
 def add_animation_arguments(p: argparse.ArgumentParser) -> None:
     """Add ``--animate [PATH]``, ``--fps`` and ``--speedup`` / ``--duration`` to the analyze parser."""
-    p.add_argument("--animate", nargs="?", const="", metavar="PATH", type=str, default=None,
+    p.add_argument("--animate", nargs="?", const="", metavar="PATH", type=_gif_path, default=None,
                    help="write a GIF of each run seen from above (default PATH: OUT/animation.gif, else "
                         "./animation.gif; several bags: one file per bag, NAME_LABEL.gif)")  # fmt: skip
-    p.add_argument("--fps", type=float, default=10.0, help="animation frames per second (default: 10)")
+    p.add_argument("--fps", type=_positive, default=10.0, help="animation frames per second (default: 10)")
     timing = p.add_mutually_exclusive_group()
-    timing.add_argument("--speedup", type=float, help="animation: run seconds per second of GIF (default: 1)")
-    timing.add_argument("--duration", type=float, help="animation: length of the GIF [s] (sets the speedup)")
-
-
-def animation_argument_error(args: argparse.Namespace) -> str | None:
-    """Return the message for bad animation options, or None (checked before any bag is read)."""
-    if args.animate is None:
-        return None
-    if args.animate and Path(args.animate).suffix.lower() != ".gif":
-        return f"--animate {args.animate}: the animation is a GIF (a path ending in .gif)"
-    for name in ("fps", "speedup", "duration"):
-        value = getattr(args, name)
-        if value is not None and not value > 0:
-            return f"--{name} must be > 0"
-    return None
+    timing.add_argument("--speedup", type=_positive, help="animation: run seconds per second of GIF (default: 1)")
+    timing.add_argument("--duration", type=_positive, help="animation: length of the GIF [s] (sets the speedup)")
 
 
 def write_animations(results: list[BagAnalysis], args: argparse.Namespace) -> int:
-    """Write the animation of each result as ``--animate`` asks; print the paths; return an exit code."""
+    """Write the animation of each result if ``--animate`` asks; print the paths; return the exit code (0, 1)."""
+    if args.animate is None:
+        return 0
     base = Path(args.animate) if args.animate else (args.out or Path()) / "animation.gif"
     for r in results:
         target = base if len(results) == 1 else base.with_name(f"{base.stem}_{r.label}{base.suffix}")

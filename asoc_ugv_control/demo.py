@@ -83,6 +83,20 @@ def _bin(name: str) -> str:
     return found
 
 
+def _vehicle_meta(params: Path) -> dict[str, str]:
+    """Return the vehicle as bag metadata, for the animation; none if the file is bad (the nodes then say why)."""
+    try:
+        return vehicle_metadata(load_vehicle_params(params))
+    except ParameterError:
+        return {}
+
+
+def _start_viewer(group: ProcessGroup, args: argparse.Namespace, ros: list[str]) -> None:
+    """Start the live view beside the run if ``--viewer`` asks (stopped first, with the others)."""
+    if args.viewer:
+        group.start("viewer", [_bin("viewer"), *ros])
+
+
 class _StatusWatcher:
     """Follows /controller/status and /odom from inside this process (rclpy)."""
 
@@ -168,7 +182,7 @@ def _run_one(args: argparse.Namespace, controller: str, run_dir: Path, params: P
     }
     if args.torque_limit > 0:
         meta["torque_limit"] = args.torque_limit
-    meta.update(vehicle_metadata(load_vehicle_params(params)))  # the animation draws this vehicle
+    meta.update(_vehicle_meta(params))
     rec_argv = [_bin("recorder"), "--output", str(bag)]
     for key, value in meta.items():
         rec_argv += ["--meta", f"{key}={value}"]
@@ -179,8 +193,7 @@ def _run_one(args: argparse.Namespace, controller: str, run_dir: Path, params: P
         group.start("recorder", rec_argv)
         group.start("simulator", sim_argv)
         group.start("controller", ctl_argv)
-        if args.viewer:
-            group.start("viewer", [_bin("viewer"), *ros])
+        _start_viewer(group, args, ros)
         watcher = _StatusWatcher()
         try:
             # The path is transient local, but send_path exits once its subscribers have it:
@@ -259,11 +272,6 @@ def main(argv: list[str] | None = None) -> int:
     if not args.speed > 0:
         print("run_demo: --speed must be > 0 [m/s]", file=sys.stderr)
         return 2
-    try:
-        load_vehicle_params(params)
-    except ParameterError as exc:
-        print(f"run_demo: {exc}", file=sys.stderr)
-        return 2
     stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
     run_dir = args.out / f"run_{stamp}"
     run_dir.mkdir(parents=True, exist_ok=False)
@@ -277,7 +285,8 @@ def main(argv: list[str] | None = None) -> int:
 
     plots = run_dir / "analysis"
     animate = [] if args.no_animation else ["--animate", str(plots / "animation.gif")]
-    code = analyze_main([*map(str, bags), "--labels", *controllers, "--out", str(plots), "--desired-speed", str(args.speed), *animate])
+    code = analyze_main([*map(str, bags), "--labels", *controllers, "--out", str(plots), "--desired-speed", str(args.speed),
+                         *animate])
     if code != 0:
         print(f"run_demo: analysis failed with code {code}", file=sys.stderr)
         return 1

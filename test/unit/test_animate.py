@@ -197,8 +197,10 @@ def test_cli_animate(bag: Path, tmp_path: Path, capsys: pytest.CaptureFixture[st
     with Image.open(gif) as im:
         assert im.n_frames == 11
         assert im.info["duration"] == 200  # [ms]
-    assert main([str(bag), "--animate", str(tmp_path / "x.png")]) == 2
-    assert main([str(bag), "--animate", "--fps", "0"]) == 2
+    for bad in (["--animate", str(tmp_path / "x.png")], ["--animate", "--fps", "0"]):
+        with pytest.raises(SystemExit) as exit_info:
+            main([str(bag), *bad])
+        assert exit_info.value.code == 2
 
 
 def test_bag_without_vehicle_or_path_is_drawn_as_table2(tmp_path: Path) -> None:
