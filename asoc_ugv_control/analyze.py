@@ -54,6 +54,7 @@ from asoc_ugv_sim.bag.views import (
 )
 from asoc_ugv_sim.model import wrap_angle as wrap
 
+from .bag_animation import add_animation_arguments, write_animations
 from .metrics import MetricsError, tracking_metrics
 
 __all__ = [
@@ -628,6 +629,7 @@ def _parser() -> argparse.ArgumentParser:
         "--torque-limit", type=float, help="torque limit [N m] for the saturation count (default: bag metadata)"
     )
     p.add_argument("--no-plots", action="store_true", help="do not write PNG plots")
+    add_animation_arguments(p)
     return p
 
 
@@ -671,7 +673,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.out and not args.no_plots:
         for p in write_plots(results, args.out):
             print(f"plot: {p}")
-    return 0
+    return write_animations(results, args)
 
 
 if __name__ == "__main__":

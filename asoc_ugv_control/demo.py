@@ -24,7 +24,9 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 from asoc_ugv_sim import interface
+from asoc_ugv_sim.params import ParameterError, load_vehicle_params
 
+from .bag_animation import vehicle_metadata
 from .process_group import ProcessGroup, isolated_ros_env
 
 __all__ = ["main"]
@@ -65,6 +67,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=Path("out/demo"), help="output directory (a new run folder inside)")
     p.add_argument("--timeout", type=float, default=300.0, help="wall-clock limit per run [s]")
     p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: random in 1..100)")
+    p.add_argument("--no-animation", action="store_true", help="do not write analysis/animation.gif")
+    p.add_argument("--viewer", action="store_true",
+                   help="also start the live 3D view (Foxglove WebSocket on ws://localhost:8765)")
     return p
 
 
@@ -77,6 +82,20 @@ def _bin(name: str) -> str:
     if found is None:
         raise SystemExit(f"run_demo: executable {name!r} not found; run scripts/setup.sh first")
     return found
+
+
+def _vehicle_meta(params: Path) -> dict[str, str]:
+    """Return the vehicle as bag metadata, for the animation; none if the file is bad (the nodes then say why)."""
+    try:
+        return vehicle_metadata(load_vehicle_params(params))
+    except ParameterError:
+        return {}
+
+
+def _start_viewer(group: ProcessGroup, args: argparse.Namespace, ros: list[str]) -> None:
+    """Start the live view beside the run if ``--viewer`` asks (stopped first, with the others)."""
+    if args.viewer:
+        group.start("viewer", [_bin("viewer"), *ros])
 
 
 class _StatusWatcher:
@@ -173,6 +192,7 @@ def _run_one(args: argparse.Namespace, controller: str, run_dir: Path, params: P
     }
     if args.torque_limit > 0:
         meta["torque_limit"] = args.torque_limit
+    meta.update(_vehicle_meta(params))
     rec_argv = [_bin("recorder"), "--output", str(bag)]
     for key, value in meta.items():
         rec_argv += ["--meta", f"{key}={value}"]
@@ -183,6 +203,7 @@ def _run_one(args: argparse.Namespace, controller: str, run_dir: Path, params: P
         group.start("recorder", rec_argv)
         group.start("simulator", sim_argv)
         group.start("controller", ctl_argv)
+        _start_viewer(group, args, ros)
         watcher = _StatusWatcher()
         try:
             # The path is transient local, but send_path exits once its subscribers have it:
@@ -223,7 +244,7 @@ def _run_one(args: argparse.Namespace, controller: str, run_dir: Path, params: P
         finally:
             watcher.close()
         # Stop in order: the controller first (zero torque on exit), the recorder last.
-        for name in ("controller", "simulator", "recorder"):
+        for name in (("viewer",) if args.viewer else ()) + ("controller", "simulator", "recorder"):
             code = group.stop(name)
             if code not in (0, None):
                 raise SystemExit(f"run_demo: {name} exited with code {code} on shutdown:\n{group.get(name).log(3000)}")
@@ -274,8 +295,9 @@ def main(argv: list[str] | None = None) -> int:
     from .analyze import main as analyze_main  # noqa: PLC0415 (the analysis loads only once the runs are done)
 
     plots = run_dir / "analysis"
+    animate = [] if args.no_animation else ["--animate", str(plots / "animation.gif")]
     code = analyze_main(
-        [*map(str, bags), "--labels", *controllers, "--out", str(plots), "--desired-speed", str(args.speed)]
+        [*map(str, bags), "--labels", *controllers, "--out", str(plots), "--desired-speed", str(args.speed), *animate]
     )
     if code != 0:
         print(f"run_demo: analysis failed with code {code}", file=sys.stderr)
@@ -284,7 +306,7 @@ def main(argv: list[str] | None = None) -> int:
     for bag in bags:
         print(f"  {bag}")
     print(f"plots and metrics: {plots}")
-    for png in sorted(plots.glob("*.png")):
+    for png in sorted([*plots.glob("*.png"), *plots.glob("*.gif")]):
         print(f"  {png}")
     return 0
 
