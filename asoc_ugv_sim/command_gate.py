@@ -1,7 +1,10 @@
 """What the simulator does with the wheel torque commands it receives, without ROS.
 
 * :class:`CommandGate` checks each command (length, finiteness), clamps it to the
-  torque limit and keeps the last accepted one;
+  motors' stall torque and keeps the last accepted one; it counts the values beyond the
+  motors' torque-speed envelope (:class:`~asoc_ugv_sim.actuators.MotorLimits`) at the wheel
+  speeds of its arrival, and :meth:`CommandGate.limit_step` applies that envelope at every
+  physics step (the speeds change while a command is held);
 * :class:`CommandTimeout` chooses the torque of each physics step: the last
   accepted command while it is fresh, else the motor drivers' brake
   (:func:`brake_torques`), as real drivers do when their command stream stops.
@@ -11,20 +14,23 @@ receives and the step counter; everything here is numpy and plain numbers.
 
 Example::
 
-    gate = CommandGate(n_torques=8, limit=100.0)
-    why = gate.check(msg.data)          # None: accepted into gate.tau
+    gate = CommandGate(n_torques=8, limit=10.0, no_load_speed=75.0)
+    why = gate.check(msg.data, omega)   # None: accepted into gate.tau
     timeout = CommandTimeout(8, timeout_steps=250, brake_torque=2.0, brake_gain=1.0)
     if why is None:
         timeout.arrived(k)
-    tau = timeout.torque(k, gate.tau, wheel_speeds=lambda: omega)
+    tau = gate.limit_step(timeout.torque(k, gate.tau, wheel_speeds=lambda: omega), omega)
 """
 
 from __future__ import annotations
 
 import array
+import math
 from collections.abc import Callable, Sequence
 
 import numpy as np
+
+from .actuators import MotorLimits
 
 __all__ = ["BRAKE_HOLD_SPEED", "CommandGate", "CommandTimeout", "brake_torques"]
 
@@ -39,7 +45,10 @@ class CommandGate:
     n_torques : int
         Expected length of a command, 2n for n casters.
     limit : float
-        Torque limit [N m], > 0: values beyond +-limit are clamped.
+        Stall torque of the motors [N m], > 0 (``math.inf``: none): values beyond +-limit are clamped.
+    no_load_speed : float
+        No-load wheel speed of the motors [rad/s], > 0 (``math.inf``, the default: the limit
+        does not depend on the speed).
 
     Attributes
     ----------
@@ -48,14 +57,16 @@ class CommandGate:
     accepted, rejected_length, rejected_nonfinite : int
         Commands accepted, rejected for their length, rejected for a NaN or an infinity.
     clamped_values, clamped_messages : int
-        Values clamped, and accepted commands that had at least one value clamped.
+        Values beyond the envelope at arrival, and accepted commands that had at least one.
     last_clamped : bool
         The last accepted command had values clamped.
     """
 
-    def __init__(self, n_torques: int, limit: float) -> None:
+    def __init__(self, n_torques: int, limit: float, no_load_speed: float = math.inf) -> None:
         self.n = n_torques
-        self.limit = limit  # [N m]
+        self.limit = limit  # [N m], stall torque
+        self.motor = MotorLimits(limit, no_load_speed)
+        self._limited = np.zeros(n_torques)  # the torque of the current physics step [N m]
         self.tau = np.zeros(n_torques)  # last accepted command [N m], clamped
         self.accepted = 0
         self.rejected_length = 0
@@ -64,7 +75,8 @@ class CommandGate:
         self.clamped_messages = 0
         self.last_clamped = False  # the last accepted command had values clamped
 
-    def check(self, data: array.array | np.ndarray | Sequence[float]) -> str | None:
+    def check(self, data: array.array | np.ndarray | Sequence[float], wheel_speeds: np.ndarray | None = None,
+              ) -> str | None:
         """Accept ``data`` into :attr:`tau` and return None, or return why it is rejected.
 
         Parameters
@@ -72,6 +84,9 @@ class CommandGate:
         data : array.array or array_like
             The torques [N m]; an ``array.array('d')`` (what rclpy gives as ``msg.data``)
             is read without a copy.
+        wheel_speeds : numpy.ndarray, optional
+            (n_torques,) wheel speeds [rad/s] now: values beyond the envelope at these speeds
+            are counted as clamped (None: beyond the stall torque).
 
         Returns
         -------
@@ -87,7 +102,8 @@ class CommandGate:
             self.rejected_nonfinite += 1
             bad = int(np.argmax(~np.isfinite(values)))
             return f"torque {bad} is {float(values[bad])!r}"
-        over = int(np.count_nonzero(np.abs(values) > self.limit))
+        bound = self.limit if wheel_speeds is None else self.motor.bounds(values, wheel_speeds)
+        over = int(np.count_nonzero(np.abs(values) > bound))
         self.last_clamped = over > 0
         if over:
             self.clamped_values += over
@@ -95,6 +111,19 @@ class CommandGate:
         np.clip(values, -self.limit, self.limit, out=self.tau)
         self.accepted += 1
         return None
+
+    def limit_step(self, tau: np.ndarray, wheel_speeds: Callable[[], np.ndarray] | np.ndarray) -> np.ndarray:
+        """Return the torque (n_torques,) [N m] the motors deliver for one physics step: ``tau`` within the envelope.
+
+        ``wheel_speeds`` (the speeds now [rad/s], or a callable returning them) is only read
+        when the envelope depends on the speed; otherwise ``tau`` itself is returned (it is
+        already within the stall torque). The result is a buffer of the gate, valid until
+        the next call.
+        """
+        if not self.motor.speed_dependent:
+            return tau
+        omega = wheel_speeds() if callable(wheel_speeds) else wheel_speeds
+        return self.motor.clamp(tau, omega, out=self._limited)
 
     @property
     def rejected(self) -> int:

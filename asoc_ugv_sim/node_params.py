@@ -13,12 +13,15 @@ floating-point number is expected (``rate: 200`` in YAML) is accepted.
 :func:`declare_vehicle_params` does the same for the ``vehicle.*`` block (no
 defaults: physical constants come from the params file), returns a
 :class:`VehicleParams` and then checks the params files for keys the node does not
-declare (:func:`check_params_file`). :func:`parameter_overrides` turns the values of
-a command-line front (argparse) into the overrides a node is built with.
+declare (:func:`check_params_file`) and the ``-p`` overrides of the command line for
+names it does not declare (:func:`check_overrides`, raising :class:`UnknownParameterError`
+with the nearest declared name). :func:`parameter_overrides` turns the values of a
+command-line front (argparse) into the overrides a node is built with.
 """
 
 from __future__ import annotations
 
+import difflib
 import math
 import typing
 from collections.abc import Iterable, Mapping, Sequence
@@ -42,6 +45,8 @@ __all__ = [
     "ParamSpec",
     "ParameterError",
     "ParamsFileSection",
+    "UnknownParameterError",
+    "check_overrides",
     "check_params_file",
     "config_help",
     "declare_config",
@@ -58,18 +63,25 @@ _SPEC_KEY = "asoc_ugv_param"
 ParamsFileSection = tuple[str, str, dict[str, Any]]
 
 
-class NodeContext(Context):
-    """An rclpy context that carries the params-file sections of the command line it was started with.
+class UnknownParameterError(ParameterError):
+    """A ``-p`` override names no parameter the node declares (a typo is not ignored silently)."""
 
-    :func:`~asoc_ugv_sim.node_runtime.run_node` reads every ``--params-file`` before
-    rcl does and builds its node on such a context, so that the node's
-    :func:`check_params_file` sees what the files hold (rcl itself keeps only the
-    values meant for the node, not which file or section they came from).
+
+class NodeContext(Context):
+    """An rclpy context that carries the params-file sections and ``-p`` names of its command line.
+
+    :func:`~asoc_ugv_sim.node_runtime.run_node` reads every ``--params-file`` and ``-p``
+    rule before rcl does and builds its node on such a context, so that the node's
+    :func:`check_params_file` sees what the files hold and :func:`check_overrides` which
+    names the command line sets for it (rcl itself keeps only the values meant for the
+    node, not which file, section or rule they came from).
     """
 
-    def __init__(self, params_file_sections: Iterable[ParamsFileSection] = ()) -> None:
+    def __init__(self, params_file_sections: Iterable[ParamsFileSection] = (),
+                 override_names: Iterable[str] = ()) -> None:
         super().__init__()
         self.params_file_sections: tuple[ParamsFileSection, ...] = tuple(params_file_sections)
+        self.override_names: tuple[str, ...] = tuple(override_names)
 
 
 @dataclass(frozen=True)
@@ -77,7 +89,9 @@ class ParamSpec:
     """How one parameter is declared and checked.
 
     ``lo``/``hi`` are inclusive bounds (declared as a ROS range); ``gt`` is a
-    strict lower bound checked on top (ROS ranges are inclusive).
+    strict lower bound checked on top (ROS ranges are inclusive). ``allow_inf``: a
+    floating-point parameter may also be ``+inf`` (``-p name:=.inf``, ``name: .inf``),
+    meaning "no limit"; NaN and ``-inf`` stay refused.
     """
 
     description: str
@@ -86,6 +100,7 @@ class ParamSpec:
     hi: float | None = None
     gt: float | None = None
     choices: tuple[str, ...] = ()
+    allow_inf: bool = False
 
     def text(self) -> str:
         """Return the description with its unit, e.g. ``RK4 integration rate [Hz]``."""
@@ -103,6 +118,8 @@ class ParamSpec:
             parts.append(f">= {_num(self.lo)}")
         if self.hi is not None:
             parts.append(f"<= {_num(self.hi)}")
+        if self.allow_inf:
+            parts.append(".inf: none")
         return ", ".join(parts)
 
 
@@ -120,9 +137,13 @@ def param(
     hi: float | None = None,
     gt: float | None = None,
     choices: Sequence[str] = (),
+    allow_inf: bool = False,
 ) -> Any:
-    """Make a dataclass field that is also a ROS parameter (see :func:`declare_config`)."""
-    spec = ParamSpec(description, unit, lo, hi, gt, tuple(choices))
+    """Make a dataclass field that is also a ROS parameter (see :func:`declare_config`).
+
+    ``allow_inf``: a floating-point parameter may be ``+inf`` (no limit) besides its range.
+    """
+    spec = ParamSpec(description, unit, lo, hi, gt, tuple(choices), allow_inf)
     if isinstance(default, list):
         default = tuple(default)
     return field(default=default, metadata={_SPEC_KEY: spec})
@@ -220,8 +241,11 @@ def _check_value(name: str, kind: str, value: Any, spec: ParamSpec) -> Any:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ParameterError(f"{name}: must be a floating-point number, got {value!r} ({what})")
         value = float(value)
+        if spec.allow_inf and value == math.inf:
+            return value
         if not math.isfinite(value):
-            raise ParameterError(f"{name}: must be finite, got {value!r} ({what})")
+            rule = "finite or .inf" if spec.allow_inf else "finite"
+            raise ParameterError(f"{name}: must be {rule}, got {value!r} ({what})")
         _check_range(name, value, spec)
         return value
     if kind == "integer":
@@ -358,6 +382,7 @@ def declare_vehicle_params(node: Any, prefix: str = "vehicle.") -> VehicleParams
     try:
         params = VehicleParams(**values)
         check_params_file(node)
+        check_overrides(node)
         return params
     except ParameterError:
         raise
@@ -413,12 +438,41 @@ def check_params_file(node: Any, sections: Iterable[ParamsFileSection] | None = 
         for name in _flatten(values):
             if section == "/**" and not name.startswith("vehicle."):
                 continue
-            if name in _BUILTIN_PARAMETERS or name.startswith("qos_overrides."):
+            if _ignored(name):
                 continue
             if not node.has_parameter(name):
                 known = ", ".join(sorted(p for p in node._parameters if p not in _BUILTIN_PARAMETERS))
                 msg = f"{name}: unknown parameter in params file {path} (section {section!r}); known: {known}"
                 raise ParameterError(msg)
+
+
+def _ignored(name: str) -> bool:
+    """Parameters the check leaves alone: rclpy's own and the QoS overrides (declared on use)."""
+    return name in _BUILTIN_PARAMETERS or name.startswith("qos_overrides.")
+
+
+def check_overrides(node: Any, names: Iterable[str] | None = None) -> None:
+    """Refuse a ``-p`` override of a name the node does not declare, suggesting the nearest declared one.
+
+    ``names`` default to those the node's context carries (a :class:`NodeContext`: the
+    plain ``-p name:=value`` rules and those qualified with the node's name); a node on
+    another context has none.
+
+    Raises
+    ------
+    UnknownParameterError
+        ``unknown parameter 'torqe_limit' (did you mean 'torque_limit'?)``.
+    """
+    if names is None:
+        context = node.context
+        names = context.override_names if isinstance(context, NodeContext) else ()
+    for name in names:
+        if _ignored(name) or node.has_parameter(name):
+            continue
+        declared = sorted(p for p in node._parameters if not _ignored(p))
+        close = difflib.get_close_matches(name, declared, n=1)
+        hint = f"did you mean {close[0]!r}?" if close else f"see {node.get_name()} --help"
+        raise UnknownParameterError(f"unknown parameter {name!r} ({hint})")
 
 
 def parameter_overrides(values: Mapping[str, Any]) -> list[Parameter]:

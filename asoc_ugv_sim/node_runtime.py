@@ -7,6 +7,14 @@ Every node (simulator, controller, recorder, replay) starts and stops the same w
 * Every ``--params-file`` is read before rcl does: a missing or non-YAML file is a
   one-line message (exit code 2), and the node gets the files' sections with its
   context (:class:`~asoc_ugv_sim.node_params.NodeContext`) to refuse unknown keys.
+* The ``-p`` overrides meant for the node (plain ``-p name:=value`` and node-qualified
+  ``-p <node>:name:=value``) go with the context too, so that a name the node does not
+  declare stops it (exit code 2, the nearest declared name suggested). rcl matches a
+  node-qualified override by ``/<node>`` against the node's fully qualified name, so under
+  ``-r __ns:=/robot1`` the documented ``-p simulator:name:=value`` would be ignored (and rcl
+  refuses ``-p /robot1/simulator:...``): :func:`rewrite_node_overrides` hands rcl each of them
+  as a one-entry params file whose section is the fully qualified name, at the same place on
+  the command line (same precedence).
 * The node is built by ``factory(context=...)``. A bad value or input raises
   :class:`~asoc_ugv_sim.params.ParameterError` (printed as ``<prog>: bad parameter:
   ...``, exit code 2) or one of the node's own error classes given in ``errors``
@@ -37,9 +45,12 @@ import gc
 import os
 import signal
 import sys
+import tempfile
 import textwrap
 import types
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from .params import ParameterError, load_params_section
@@ -49,9 +60,14 @@ if TYPE_CHECKING:
 
 __all__ = [
     "EXECUTOR_ENV",
+    "ParamRule",
     "executor_kind",
     "freeze_startup_objects",
+    "node_identity",
+    "override_names",
+    "param_rules",
     "params_file_sections",
+    "rewrite_node_overrides",
     "run_node",
     "split_ros_args",
     "wants_help",
@@ -138,8 +154,9 @@ def _preflight(prog: str, argv: list[str], executor: str | None) -> tuple[list[P
     """Check the command line before ROS starts: (params-file sections, events executor?)."""
     from rclpy.utilities import remove_ros_args  # noqa: PLC0415 (lazy: rclpy is slow to import)
 
+    name, namespace = node_identity(argv, prog)
     try:
-        sections = params_file_sections(argv, prog)
+        sections = params_file_sections(argv, name, _fqn(name, namespace))
     except ParameterError as exc:
         raise _RefusedError(f"{prog}: bad parameter: {exc}") from None
     try:
@@ -173,10 +190,9 @@ def _run(
     """Start ROS, build and spin the node, wind down; returns the exit code."""
     import rclpy  # noqa: PLC0415 (lazy: rclpy is slow to import)
     from rclpy.executors import ExternalShutdownException  # noqa: PLC0415
-    from rclpy.signals import SignalHandlerOptions  # noqa: PLC0415
     from rclpy.task import Future  # noqa: PLC0415
 
-    from .node_params import NodeContext  # noqa: PLC0415 (imports rclpy)
+    from .node_params import NodeContext, UnknownParameterError, check_overrides  # noqa: PLC0415 (imports rclpy)
 
     stop = Future()
     wake: list[Any] = []  # the guard condition, once the node exists
@@ -187,11 +203,9 @@ def _run(
         stop.set_result(signum)
         wake[0].trigger()
 
-    context = NodeContext(sections)
-    try:
-        rclpy.init(args=argv, context=context, signal_handler_options=SignalHandlerOptions.NO)
-    except Exception as exc:  # noqa: BLE001  (rcl's argument/params-file errors are RuntimeErrors)
-        _say(f"{prog}: cannot start: {exc}")
+    name, _ = node_identity(argv, prog)
+    context = NodeContext(sections, override_names(argv, name))
+    if not _init(prog, argv, context):
         return 2
     old_int = signal.signal(signal.SIGINT, on_signal)
     old_term = signal.signal(signal.SIGTERM, on_signal)
@@ -200,6 +214,10 @@ def _run(
     try:
         try:
             node = factory(context=context)
+            check_overrides(node)  # nodes without a vehicle block (recorder, replay) are checked here
+        except UnknownParameterError as exc:
+            _say(f"{prog}: {exc}")
+            return 2
         except ParameterError as exc:
             _say(f"{prog}: bad parameter: {exc}")
             return 2
@@ -224,6 +242,22 @@ def _run(
         signal.signal(signal.SIGINT, old_int)
         signal.signal(signal.SIGTERM, old_term)
     return code
+
+
+def _init(prog: str, argv: list[str], context: Any) -> bool:
+    """``rclpy.init`` on ``context`` with the node-qualified overrides rewritten; False (said why) if rcl refuses."""
+    import rclpy  # noqa: PLC0415 (lazy: rclpy is slow to import)
+    from rclpy.signals import SignalHandlerOptions  # noqa: PLC0415
+
+    name, namespace = node_identity(argv, prog)
+    try:
+        with tempfile.TemporaryDirectory(prefix=f"{prog}_overrides_") as tmp:  # rcl reads the files in init
+            rcl_argv = rewrite_node_overrides(argv, name, _fqn(name, namespace), Path(tmp))
+            rclpy.init(args=rcl_argv, context=context, signal_handler_options=SignalHandlerOptions.NO)
+    except Exception as exc:  # noqa: BLE001  (rcl's argument/params-file errors are RuntimeErrors)
+        _say(f"{prog}: cannot start: {exc}")
+        return False
+    return True
 
 
 def _code_of(exc: Exception, errors: Mapping[type[Exception], int]) -> int:
@@ -317,11 +351,13 @@ def freeze_startup_objects() -> int:
     return gc.get_freeze_count()
 
 
-def params_file_sections(argv: Sequence[str], node_name: str) -> list[ParamsFileSection]:
+def params_file_sections(argv: Sequence[str], node_name: str, fqn: str | None = None) -> list[ParamsFileSection]:
     """Read every ``--params-file`` of ``argv`` before rcl does: (file, section, parameters).
 
     A missing, unreadable or non-YAML file is a :class:`ParameterError` naming the
-    file (rcl would fail with a traceback). Sections are ``/**`` and the node's own.
+    file (rcl would fail with a traceback). Sections are ``/**``, the node's own
+    (``simulator`` or ``/simulator``) and, for a node in a namespace, the one of its fully
+    qualified name ``fqn`` (``/robot1/simulator``), which is the one rcl applies there.
     """
     out: list[ParamsFileSection] = []
     args = list(argv)
@@ -330,4 +366,108 @@ def params_file_sections(argv: Sequence[str], node_name: str) -> list[ParamsFile
             path = args[i + 1]
             out.append((path, "/**", load_params_section(path)))  # raises for a missing or non-YAML file
             out.append((path, node_name, load_params_section(path, node_name)))
+            if fqn is not None and fqn.lstrip("/") != node_name:
+                out.append((path, fqn, load_params_section(path, fqn)))
+    return out
+
+
+# -- the -p and -r rules of the command line (what rcl will see), read without rcl -------------
+
+_PARAM_FLAGS = ("-p", "--param")
+_REMAP_FLAGS = ("-r", "--remap")
+
+
+@dataclass(frozen=True)
+class ParamRule:
+    """One ``-p [node:]name:=value`` rule of the command line.
+
+    ``node`` is None for a plain rule (rcl applies it to every node of the process);
+    ``value`` is the YAML text after ``:=``; ``index`` is the position of the rule's text in argv.
+    """
+
+    node: str | None
+    name: str
+    value: str
+    index: int
+
+
+def _ros_arg_pairs(argv: Sequence[str]) -> Iterator[tuple[str, str, int]]:
+    """(flag, its argument, index of the argument) of every flag with an argument inside ``--ros-args``."""
+    inside = False
+    args = list(argv)
+    i = 1
+    while i < len(args):
+        arg = args[i]
+        if arg == "--ros-args":
+            inside = True
+        elif arg == "--":
+            inside = False
+        elif inside and arg in (*_PARAM_FLAGS, *_REMAP_FLAGS, "--params-file", "--log-level", "--enclave",
+                                "--log-config-file") and i + 1 < len(args):
+            yield arg, args[i + 1], i + 1
+            i += 1
+        i += 1
+
+
+def _split_rule(text: str) -> tuple[str | None, str, str] | None:
+    """``[node:]name:=value`` -> (node or None, name, value); None if there is no ``:=``."""
+    head, sep, value = text.partition(":=")
+    if not sep:
+        return None
+    node, colon, name = head.rpartition(":")
+    return (node if colon else None), name, value
+
+
+def param_rules(argv: Sequence[str]) -> list[ParamRule]:
+    """Every ``-p``/``--param`` rule of the ``--ros-args`` sections of ``argv`` (program name first)."""
+    out = []
+    for flag, text, index in _ros_arg_pairs(argv):
+        if flag in _PARAM_FLAGS and (rule := _split_rule(text)) is not None:
+            out.append(ParamRule(rule[0], rule[1], rule[2], index))
+    return out
+
+
+def node_identity(argv: Sequence[str], default_name: str) -> tuple[str, str]:
+    """(node name, namespace) the node will have after the ``-r`` rules ``__node``/``__name`` and ``__ns``.
+
+    A node-qualified remap (``-r simulator:__ns:=/robot1``) counts when it names the node's
+    default name, as rcl applies it. The namespace is ``/`` without a rule.
+    """
+    name, namespace = default_name, "/"
+    for flag, text, _ in _ros_arg_pairs(argv):
+        rule = _split_rule(text) if flag in _REMAP_FLAGS else None
+        if rule is None or rule[0] not in (None, default_name):
+            continue
+        if rule[1] in ("__node", "__name"):
+            name = rule[2]
+        elif rule[1] == "__ns":
+            namespace = rule[2]
+    return name, namespace
+
+
+def _fqn(name: str, namespace: str) -> str:
+    return f"{namespace.rstrip('/')}/{name}"
+
+
+def override_names(argv: Sequence[str], node_name: str) -> tuple[str, ...]:
+    """Names the ``-p`` rules set for the node ``node_name``: plain ones and those qualified with its name."""
+    return tuple(dict.fromkeys(r.name for r in param_rules(argv) if r.node in (None, node_name)))
+
+
+def rewrite_node_overrides(argv: Sequence[str], node_name: str, fqn: str, directory: Path) -> list[str]:
+    """Return ``argv`` with each ``-p <node_name>:name:=value`` replaced by ``--params-file FILE``.
+
+    FILE (written in ``directory``) holds that one parameter, with its value text as given,
+    in a section named ``fqn``: rcl applies it to the node whatever its namespace, and at the
+    same place among the other rules and files (the later one wins, as before). Other rules
+    are left as they are; a value over several lines is left to rcl.
+    """
+    out = list(argv)
+    for k, rule in enumerate(param_rules(argv)):
+        if rule.node != node_name or "\n" in rule.value:
+            continue
+        path = directory / f"override_{k}.yaml"
+        path.write_text(f'"{fqn}":\n  ros__parameters:\n    "{rule.name}": {rule.value}\n', encoding="utf-8")
+        out[rule.index - 1] = "--params-file"
+        out[rule.index] = str(path)
     return out

@@ -14,7 +14,10 @@ ros2_control's forward effort controller takes them) and publishes
   wrapped, rate, effort 0) then 2n wheel joints (angle, rate, applied torque);
 * ``/clock`` in the ``sim`` and ``lockstep`` time modes; ``/diagnostics``.
 
-Service ``/simulator/reset`` (std_srvs/Trigger): back to the initial pose, at rest.
+Service ``/simulator/reset`` (std_srvs/Trigger): back to the initial pose, at rest; each reset
+is announced on ``/simulator/resets`` (std_msgs/UInt32, reliable, transient local, depth 1: the
+number of resets since the start, 0 at the start), published after the state is reset and
+before the next state, so that a controller drops the reference it was tracking.
 
 Time modes (parameter ``time_mode``), see docs/ros_interface.md:
 
@@ -39,8 +42,15 @@ Command checks: a command older than ``command_timeout`` (time since it
 arrived) is dropped and the wheels are braked (``brake_torque``, ``brake_gain``)
 until the vehicle stands, then the torque is zero; a message of the wrong length or with a non-finite
 value is rejected (throttled warning, counted; in lockstep the period runs with
-zero torque, so that the loop goes on); values beyond ``torque_limit`` are
-clamped and counted. These rules are ROS-free, in :mod:`asoc_ugv_sim.command_gate`.
+zero torque, so that the loop goes on). The wheel motors have a torque-speed envelope
+(``torque_limit`` the stall torque, ``wheel_speed_limit`` the no-load speed, see
+:mod:`asoc_ugv_sim.actuators`): commands beyond it at their arrival are counted and warned
+about, and every physics step gets the command clamped to the envelope at that step's wheel
+speeds. These rules are ROS-free, in :mod:`asoc_ugv_sim.command_gate`.
+
+Fail-safe warnings: the vehicle faster than ``max_speed_warning`` (throttled); more than one
+publisher on the command topic (once per set of publishing nodes, naming them; checked at
+every diagnostics period).
 """
 
 from __future__ import annotations
@@ -58,10 +68,10 @@ from nav_msgs.msg import Odometry
 from rclpy.clock import Clock as RosClock
 from rclpy.clock import ClockType
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, UInt32
 from std_srvs.srv import Trigger
 
 from . import interface
@@ -77,6 +87,8 @@ __all__ = ["SimulatorConfig", "SimulatorNode", "main"]
 
 TIME_MODES = ("wall", "sim", "lockstep")
 _RTF_WARN = 0.95  # wall/sim: /diagnostics warns below this real-time factor
+_RESETS = "~/" + interface.RESETS.rpartition("/")[2]  # private ~/resets: the controller's simulator/resets
+_LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 @dataclass(frozen=True)
@@ -95,7 +107,15 @@ class SimulatorConfig:
                               lo=1.0, hi=1000.0)
     command_timeout: float = param(0.25, "wall/sim: a command older than this means zero torque", unit="s",
                                    lo=0.001, hi=3600.0)
-    torque_limit: float = param(100.0, "wheel torque commands beyond +-this are clamped", unit="N m", gt=0.0, hi=1e6)
+    torque_limit: float = param(
+        10.0, "stall torque of each wheel motor at the wheel: |tau| <= torque_limit (1 - |omega| / wheel_speed_limit) "
+        "while driving, up to torque_limit while braking; an assumed 24 V DC gearmotor, 6x the paper's peak 1.6 N m "
+        "(docs/model.md, Actuators)", unit="N m", gt=0.0, allow_inf=True)
+    wheel_speed_limit: float = param(
+        75.0, "no-load speed of each wheel motor: no drive torque beyond it (75 rad/s: 6 m/s at r = 0.08 m, twice the "
+        "paper's 3 m/s; docs/model.md, Actuators)", unit="rad/s", gt=0.0, allow_inf=True)
+    max_speed_warning: float = param(10.0, "warn (throttled) while the vehicle is faster than this", unit="m/s",
+                                     gt=0.0, allow_inf=True)
     brake_torque: float = param(2.0, "wall/sim: after a command timeout the motor drivers brake each wheel with up to "
                                 "this torque (0: coast)", unit="N m", lo=0.0, hi=1e6)
     brake_gain: float = param(1.0, "wall/sim: brake torque per wheel speed, -gain * omega clipped to brake_torque",
@@ -262,6 +282,36 @@ def _physics_status(name: str, stats: dict[str, float | int | str], lockstep: bo
     return status
 
 
+def _clamp_text(gate: CommandGate) -> str:
+    """Return the warning for a command beyond the motor envelope, with the limits and the count so far."""
+    motor = gate.motor
+    return (f"torque command clamped to the motor limits (stall torque {motor.stall_torque:g} N m, no-load speed "
+            f"{motor.no_load_speed:g} rad/s); values clamped so far: {gate.clamped_values}")
+
+
+def _speed_text(vx: float, vy: float, limit: float) -> str:
+    """Return the warning for a vehicle faster than ``max_speed_warning`` (velocity [m/s], limit [m/s])."""
+    return (f"vehicle speed {math.hypot(vx, vy):.3g} m/s exceeds max_speed_warning {limit:g} m/s: "
+            "check the torque commands and the motor limits")
+
+
+def _check_command_sources(node: Node, last: tuple[str, ...]) -> tuple[str, ...]:
+    """Warn once per set of nodes when more than one publishes on the command topic; return the set now.
+
+    Two controllers (or a controller and a replay) feeding one vehicle make the applied
+    torque flip between them at their rates, with no error anywhere else.
+    """
+    topic = node.resolve_topic_name(interface.COMMAND)
+    infos = node.get_publishers_info_by_topic(topic)
+    sources = tuple(sorted(f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos))
+    if len(sources) > 1 and sources != last:
+        node.get_logger().warning(
+            f"{len(sources)} publishers on {topic}: {', '.join(sources)}; the torques applied switch between them "
+            "(one controller per vehicle)"
+        )
+    return sources
+
+
 class SimulatorNode(Node):
     """The simulator; see the module docstring. ``Node`` kwargs (e.g. ``context``) pass through."""
 
@@ -291,7 +341,7 @@ class SimulatorNode(Node):
         self._dtheta = np.empty(2 * n)
         self._odometry = WheelOdometry(self.vehicle)
         self._odometry.reset(self.model.split(self._x0)[0])
-        self._gate = CommandGate(2 * n, cfg.torque_limit)
+        self._gate = CommandGate(2 * n, cfg.torque_limit, cfg.wheel_speed_limit)
         self._timeout = CommandTimeout(2 * n, cfg.command_timeout * cfg.physics_rate, cfg.brake_torque, cfg.brake_gain)
 
         # Load the compiled kernels now (numba: seconds on first use), not in the first tick.
@@ -315,6 +365,7 @@ class SimulatorNode(Node):
         self._last_publish_wall = 0.0
         self._waiting_since: float | None = None
         self._commands_since_start = 0
+        self._command_sources: tuple[str, ...] = ()  # publishing nodes on the command topic, last check
         self._create_interfaces()
 
         self.get_logger().info(
@@ -339,6 +390,8 @@ class SimulatorNode(Node):
         self._pub_joints = self.create_publisher(JointState, interface.JOINT_STATES, out)
         self._pub_diag = self.create_publisher(DiagnosticArray, interface.DIAGNOSTICS, out)
         self._pub_clock = self.create_publisher(Clock, interface.CLOCK_TOPIC, out) if self._sim_stamps else None
+        self._pub_resets = self.create_publisher(UInt32, _RESETS, _LATCHED)
+        self._pub_resets.publish(UInt32(data=0))
         self._odom_msg = _odometry_message()
         self._wheel_odom_msg = _odometry_message()
         self._joint_msg = JointState()
@@ -399,7 +452,7 @@ class SimulatorNode(Node):
                 f"no torque command for {self.config.command_timeout:g} s: command dropped, braking",
                 throttle_duration_sec=5.0,
             )
-        return tau
+        return self._gate.limit_step(tau, self._wheel_speeds)
 
     def _catch_up(self) -> None:
         """Compute the physics steps due by now (wall and sim modes), counting late ones."""
@@ -429,21 +482,17 @@ class SimulatorNode(Node):
     def _on_command(self, msg: Float64MultiArray) -> None:
         if not self._lockstep:
             self._catch_up()  # the old command up to now; the new one from the next step on
-        why = self._gate.check(msg.data)
+        why = self._gate.check(msg.data, self._wheel_speeds())
         if why is not None:
             self.get_logger().warning(
                 f"torque command rejected ({why}); rejected so far: {self._gate.rejected}", throttle_duration_sec=1.0
             )
         elif self._gate.last_clamped:
-            self.get_logger().warning(
-                f"torque command clamped to +-{self._gate.limit:g} N m; values clamped so far: "
-                f"{self._gate.clamped_values}",
-                throttle_duration_sec=1.0,
-            )
+            self.get_logger().warning(_clamp_text(self._gate), throttle_duration_sec=1.0)
         if self._lockstep:
             tau = self._zero if why is not None else self._gate.tau  # a rejected period runs with zero torque
             for _ in range(self.config.substeps):
-                self._step(tau)
+                self._step(self._gate.limit_step(tau, self._wheel_speeds))
             self._commands_since_start += 1
             self._publish_state()
             self._waiting_since = time.monotonic()
@@ -463,6 +512,7 @@ class SimulatorNode(Node):
         self._applied = self._zero
         self._timeout.forget()
         self._resets += 1
+        self._pub_resets.publish(UInt32(data=self._resets))  # before the next state: the controller drops its path
         self._publish_state()
         response.success = True
         cfg = self.config
@@ -489,6 +539,8 @@ class SimulatorNode(Node):
         cph = math.cos(phi)
         sph = math.sin(phi)
         vx, vy, w = float(vel[0]), float(vel[1]), float(vel[2])
+        if math.hypot(vx, vy) > self.config.max_speed_warning:
+            self.get_logger().warning(_speed_text(vx, vy, self.config.max_speed_warning), throttle_duration_sec=2.0)
         # joint states: rates from the model's kinematics at this state, eqs. (1)-(2)
         alpha_dot, omega = self.model.caster_rates(self._x)
         ns_to_stamp(stamp, self._joint_msg.header.stamp)
@@ -524,12 +576,14 @@ class SimulatorNode(Node):
             "torque_values_clamped": g.clamped_values,
             "command_timeouts": self._timeout.timeouts,
             "resets": self._resets,
+            "command_publishers": len(self._command_sources),
         }
 
     def _on_diagnostics(self) -> None:
         now = time.monotonic()
         if not self._lockstep:
             self._catch_up()
+        self._command_sources = _check_command_sources(self, self._command_sources)
         wall = now - self._window_wall
         if wall > 0.0:
             self._rtf = (self._k - self._window_k) * self._dt / wall
