@@ -10,6 +10,7 @@ part checks the same for the recorder's and the replay's parameters (declared wi
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from pathlib import Path
 from typing import Any
@@ -622,3 +623,117 @@ def test_an_empty_list_for_a_vehicle_array_is_refused_not_defaulted(ros_context:
             assert declare_vehicle_params(node).n_casters == 4
     finally:
         node.destroy_node()
+
+
+# -- .inf where allowed; -p overrides: unknown names refused, node-qualified ones under a namespace
+
+
+@functools.cache
+def _limit_config() -> type:
+    """Make a config dataclass with one ``allow_inf`` field (made on first use: node_params imports rclpy)."""
+    from asoc_ugv_sim.node_params import param
+
+    @dataclasses.dataclass(frozen=True)
+    class LimitConfig:
+        torque_limit: float = param(10.0, "a limit", unit="N m", gt=0.0, allow_inf=True)
+        rate: float = param(100.0, "a rate", unit="Hz", gt=0.0)
+
+    return LimitConfig
+
+
+def test_allow_inf_accepts_plus_inf_only_where_the_spec_allows_it(ros_context: Any) -> None:
+    assert _declared(ros_context, _limit_config(), {"torque_limit": math.inf}).torque_limit == math.inf
+    assert _declared(ros_context, _limit_config(), {"torque_limit": 5}).torque_limit == 5.0
+    for overrides, message in [
+        ({"rate": math.inf}, r"^rate: must be finite, got inf"),
+        ({"torque_limit": -math.inf}, r"^torque_limit: must be finite or \.inf, got -inf"),
+        ({"torque_limit": math.nan}, r"^torque_limit: must be finite or \.inf, got nan"),
+        ({"torque_limit": 0.0}, r"^torque_limit: must be > 0"),
+    ]:
+        with pytest.raises(ParameterError, match=message):
+            _declared(ros_context, _limit_config(), overrides)
+    from asoc_ugv_sim.node_params import config_help
+
+    assert ".inf: none" in config_help(_limit_config())
+
+
+def test_param_rules_and_the_node_identity_are_read_from_the_ros_args() -> None:
+    from asoc_ugv_sim.node_runtime import node_identity, override_names, param_rules
+
+    argv = ["sim", "--ros-args", "-r", "__ns:=/robot1", "-p", "a:=1", "--param", "simulator:b.c:=[1, 2]",
+            "-p", "controller:d:=x", "--", "--ros-args", "-r", "simulator:__node:=sim2", "-p", "sim2:e:=.inf"]
+    rules = param_rules(argv)
+    assert [(r.node, r.name, r.value) for r in rules] == [
+        (None, "a", "1"), ("simulator", "b.c", "[1, 2]"), ("controller", "d", "x"), ("sim2", "e", ".inf")]
+    assert argv[rules[1].index] == "simulator:b.c:=[1, 2]"
+    assert node_identity(argv, "simulator") == ("sim2", "/robot1")
+    assert node_identity(["sim"], "simulator") == ("simulator", "/")
+    assert node_identity(["sim", "--ros-args", "-r", "controller:__ns:=/x"], "simulator") == ("simulator", "/")
+    assert override_names(argv, "sim2") == ("a", "e")
+    assert override_names(argv, "simulator") == ("a", "b.c")
+
+
+@pytest.mark.parametrize("namespace", [None, "/robot1"])
+def test_node_qualified_overrides_apply_with_and_without_a_namespace(tmp_path: Path, namespace: str | None) -> None:
+    # rcl matches `-p simulator:x:=v` by "/simulator" against the fully qualified name, so under a
+    # namespace it would be ignored; the rewrite hands it over as a params file section of the FQN.
+    import rclpy
+    from rclpy.context import Context
+
+    from asoc_ugv_sim.node_runtime import rewrite_node_overrides
+
+    ns = ["-r", f"__ns:={namespace}"] if namespace else []
+    pf = tmp_path / "p.yaml"
+    pf.write_text("probe:\n  ros__parameters:\n    a: 1\n    b: 1\n")
+    argv = ["probe", "--ros-args", *ns, "--params-file", str(pf), "-p", "probe:a:=2", "-p", "probe:v.w:=1e3",
+            "-p", "probe:s:=lockstep", "-p", "probe:i:=.inf", "-p", "other:a:=9", "-p", "c:=3"]
+    fqn = f"{namespace or ''}/probe"
+    rewritten = rewrite_node_overrides(argv, "probe", fqn, tmp_path)
+    assert "other:a:=9" in rewritten
+    assert "c:=3" in rewritten
+    assert "probe:a:=2" not in rewritten
+    ctx = Context()
+    rclpy.init(args=rewritten, context=ctx)
+    try:
+        node = rclpy.create_node("probe", context=ctx)
+        got = {k: p.value for k, p in node._parameter_overrides.items()}
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+    expected = {"a": 2, "v.w": 1000.0, "s": "lockstep", "i": math.inf, "c": 3}
+    if namespace is None:
+        expected["b"] = 1  # the file's `probe:` section applies to /probe only (rcl), not to /robot1/probe
+    assert got == expected
+
+
+def _limit_node(context: Any) -> Any:
+    import rclpy
+    from rclpy.task import Future
+
+    from asoc_ugv_sim.node_params import declare_config
+
+    node = rclpy.create_node("probe", context=context)
+    node.config = declare_config(node, _limit_config())
+    node.done = Future()
+    node.done.set_result(True)
+    print(f"probe: torque_limit {node.config.torque_limit}, namespace {node.get_namespace()}")
+    return node
+
+
+@pytest.mark.parametrize("namespace", [None, "/robot1"])
+@pytest.mark.parametrize("qualified", [False, True])
+def test_run_node_refuses_an_unknown_override_and_suggests_the_nearest_name(
+    capsys: pytest.CaptureFixture[str], namespace: str | None, qualified: bool
+) -> None:
+    from asoc_ugv_sim.node_runtime import run_node
+
+    ns = ["-r", f"__ns:={namespace}"] if namespace else []
+    prefix = "probe:" if qualified else ""
+    argv = ["probe", "--ros-args", *ns, "-p", f"{prefix}torqe_limit:=5.0"]
+    assert run_node("probe", "", _limit_node, argv, executor="single") == 2
+    assert capsys.readouterr().err.strip() == "probe: unknown parameter 'torqe_limit' (did you mean 'torque_limit'?)"
+    argv = ["probe", "--ros-args", *ns, "-p", f"{prefix}torque_limit:=5.0", "-p", "use_sim_time:=false"]
+    assert run_node("probe", "", _limit_node, argv, executor="single") == 0
+    assert f"probe: torque_limit 5.0, namespace {namespace or '/'}" in capsys.readouterr().out
+    assert run_node("probe", "", _limit_node, ["probe", "--ros-args", "-p", "zzz:=1"], executor="single") == 2
+    assert "unknown parameter 'zzz' (see probe --help)" in capsys.readouterr().err
