@@ -12,6 +12,14 @@ each wheel gets ``-brake_gain * omega`` clipped to ``+-brake_torque`` (1 N m s/r
 2 N m), exactly zero once the wheel is below 1e-3 rad/s (docs/ros_interface.md). So
 "no command in force" shows as efforts that are the brake law of the wheel speeds, and
 then zeros.
+
+The wheel motors' envelope (docs/model.md, "Actuators"): stall torque ``torque_limit``
+10 N m, no-load speed ``wheel_speed_limit`` 75 rad/s; a driving torque is clamped to
+``10 (1 - |omega| / 75)`` N m at every physics step, a braking one to 10 N m.
+
+The fail-safe cases (a reset announced on ``simulator/resets``, the speed warning) run on a
+second simulator of their own in the namespace ``/fresh`` (node-qualified overrides there,
+``.inf`` for ``wheel_speed_limit``), so that they do not disturb the shared one.
 """
 
 from __future__ import annotations
@@ -28,12 +36,17 @@ from conftest import CONFIG, Processes, executable
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, UInt32
 from std_srvs.srv import Trigger
-from reliability_common import Probe, diagnostic_values, wait
+from reliability_common import LATCHED, Probe, diagnostic_values, wait
+
+from asoc_ugv_sim.actuators import MotorLimits
 
 N_CASTERS = 4
-TORQUE_LIMIT = 100.0  # [N m] the simulator's default torque_limit
+TORQUE_LIMIT = 10.0  # [N m] the simulator's default torque_limit (stall torque)
+WHEEL_SPEED_LIMIT = 75.0  # [rad/s] the simulator's default wheel_speed_limit (no-load speed)
+WHEEL_RADIUS = 0.08  # [m] Table II
+MOTOR = MotorLimits(TORQUE_LIMIT, WHEEL_SPEED_LIMIT)
 BRAKE_TORQUE = 2.0  # [N m] the simulator's default brake_torque
 BRAKE_GAIN = 1.0  # [N m s/rad] the simulator's default brake_gain
 COMMAND_TIMEOUT = 0.25  # [s] the simulator's default command_timeout
@@ -216,21 +229,113 @@ def test_non_finite_torque_command_is_rejected_and_counted(sim: Sim, bad: float)
     assert sim.alive()
 
 
-def test_absurd_torque_is_clamped_to_the_limit_and_counted(sim: Sim) -> None:
+def test_absurd_torque_is_clamped_to_the_motor_envelope_and_counted(sim: Sim) -> None:
+    """Values beyond the envelope are clamped at every step (driving: 10 (1 - |w|/75) N m), counted, warned about."""
     sim.reset()
     _diag_last(sim)
-    before = sim.counters()["torque_values_clamped"]
-    cmd = [1e9, -1e9, 1e300, -5e2, 99.0, -100.0, 0.0, 100.0 + 1e-9]
-    expected = [TORQUE_LIMIT, -TORQUE_LIMIT, TORQUE_LIMIT, -TORQUE_LIMIT, 99.0, -100.0, 0.0, TORQUE_LIMIT]
+    before = sim.counters()
+    cmd = [1e9, -1e9, 1e300, -5e2, 1.0, -1.0, 0.0, 10.0 + 1e-9]
+    t = time.monotonic()
     sim.set_command(cmd)
-    assert sim.wait_effort(expected), sim.joints.last()
+    assert wait(lambda: len(sim.joints.since(t)) > 30 and np.any(sim.joints.last()[0]), 5.0), sim.joints.last()
     time.sleep(0.3)
-    after = sim.counters()["torque_values_clamped"]
-    # 5 values beyond +-100 per message (100 itself is not clamped), at 50 Hz.
-    assert after > before and (after - before) % 5 == 0, (before, after)
-    assert wait(lambda: "torque command clamped to +-100 N m" in sim.log(), 10.0), sim.log()[-2000:]
-    sim.reset()  # 100 N m per wheel for 0.3 s spins the wheels up far; the brake would take a while
+    sim.set_command(None)
+    with sim.probe.lock:
+        samples = [(np.asarray(e), np.asarray(w)) for e, w in sim.joints.since(t)]
+    applied = [(e, w) for e, w in samples if np.any(e)][:20]  # under the command (before its timeout)
+    assert applied, samples[:5]
+    for effort, omega in applied:
+        # the effort is the last 1 ms step's torque, the speed the state after it: one step of speed change
+        assert np.all(np.abs(effort - MOTOR.clamp(np.asarray(cmd), omega)) < 0.1), (effort, omega)
+    assert np.array_equal(np.sign(applied[0][0]), np.sign(cmd))
+    after = sim.counters()
+    clamped = after["torque_values_clamped"] - before["torque_values_clamped"]
+    accepted = after["commands_accepted"] - before["commands_accepted"]
+    # the four absurd values of every command at least (the 10 N m one too at any speed), at 50 Hz
+    assert accepted > 0
+    assert 4 * accepted <= clamped <= 8 * accepted, (clamped, accepted)
+    assert wait(lambda: "torque command clamped to the motor limits (stall torque 10 N m, no-load speed 75 rad/s)"
+                in sim.log(), 10.0), sim.log()[-2000:]
+    sim.reset()
     assert sim.alive()
+
+
+def test_absurd_torque_on_every_wheel_stays_below_the_no_load_speed(sim: Sim) -> None:
+    """1e12 N m on all eight wheels for 2 s (it reached 122 m/s in 0.2 s with the old 100 N m clamp alone)."""
+    sim.reset()
+    t = time.monotonic()
+    sim.set_command([1e12] * 8)
+    time.sleep(2.0)
+    sim.set_command(None)
+    with sim.probe.lock:
+        speeds = [m[1] for m in sim.odom.since(t)]
+    top = max(speeds)
+    t_half = next((i for i, v in enumerate(speeds) if v > 3.0), None)
+    print(f"1e12 N m on every wheel: {top:.3f} m/s at most over 2 s (no-load speed "
+          f"{WHEEL_SPEED_LIMIT * WHEEL_RADIUS:g} m/s), 3 m/s after {t_half} states of 10 ms")
+    assert top <= WHEEL_SPEED_LIMIT * WHEEL_RADIUS * 1.001, top
+    assert top > 0.9 * WHEEL_SPEED_LIMIT * WHEEL_RADIUS, top  # it did drive, up to near the no-load speed
+    assert "exceeds max_speed_warning" not in sim.log()  # 6 m/s < 10 m/s
+    sim.reset()
+    assert sim.alive()
+
+
+def test_two_publishers_on_the_command_topic_are_named_in_a_warning(sim: Sim) -> None:
+    """A second controller feeding the same vehicle: the simulator warns once, naming both nodes."""
+    sim.reset()
+    sim.set_command([0.5] * 8)
+    other = Probe("commands_probe_b")
+    try:
+        pub = other.publisher(Float64MultiArray, "/wheel_torque_controller/commands")
+        msg = Float64MultiArray(data=[-0.5] * 8)
+        other.timer(0.02, lambda: pub.publish(msg))
+        text = "2 publishers on /wheel_torque_controller/commands: /commands_probe, /commands_probe_b"
+        assert wait(lambda: text in sim.log(), 10.0), sim.log()[-2000:]
+        assert wait(lambda: sim.counters().get("command_publishers") == 2.0, 5.0), sim.counters()
+        time.sleep(0.5)  # more diagnostics periods: still one warning for this pair
+        assert sim.log().count(text) == 1
+    finally:
+        other.close()
+        sim.set_command(None)
+    assert wait(lambda: sim.counters().get("command_publishers") == 1.0, 10.0), sim.counters()
+    sim.reset()
+    assert sim.alive()
+
+
+def test_reset_is_announced_latched_and_the_speed_warning_fires(tmp_path_factory: pytest.TempPathFactory) -> None:
+    """A simulator of its own (``/fresh``): two resets -> a late subscriber of simulator/resets gets 2.
+
+    Also: with ``wheel_speed_limit:=.inf`` and ``max_speed_warning:=1.0`` (node-qualified, under a
+    namespace) 10 N m on every wheel passes 1 m/s in about 0.05 s, and the warning says so.
+    """
+    group = _group(tmp_path_factory, "fresh_logs")
+    probe = Probe("fresh_probe")
+    try:
+        group.start("simulator", [executable("simulator"), "--ros-args", "--params-file", str(CONFIG),
+                                  "-r", "__ns:=/fresh", "-p", "simulator:wheel_speed_limit:=.inf",
+                                  "-p", "simulator:max_speed_warning:=1.0", "-p", "simulator:diagnostics_period:=0.2"])
+        pub = probe.publisher(Float64MultiArray, "/fresh/wheel_torque_controller/commands")
+        client = probe.node.create_client(Trigger, "/fresh/simulator/reset")
+        assert wait(lambda: client.service_is_ready() and pub.get_subscription_count() > 0, 60.0), group.dump_logs()
+        first = probe.record(UInt32, "/fresh/simulator/resets", LATCHED, keep=lambda m: m.data)
+        assert wait(lambda: first.last() == 0, 10.0), first.messages  # 0 at the start
+        for _ in range(int(0.6 / 0.02)):  # 10 N m, all wheels, 0.6 s: beyond 1 m/s
+            pub.publish(Float64MultiArray(data=[TORQUE_LIMIT] * 8))
+            time.sleep(0.02)
+        assert wait(lambda: "exceeds max_speed_warning 1 m/s" in group.log("simulator"), 5.0), group.log("simulator")
+        for _ in range(2):
+            future = client.call_async(Trigger.Request())
+            assert wait(future.done, 10.0)
+            assert future.result().success
+        late = probe.record(UInt32, "/fresh/simulator/resets", LATCHED, keep=lambda m: m.data)
+        assert wait(lambda: late.last() == 2, 10.0), late.messages
+        assert late.messages == [2]  # depth 1: only the latest count
+        diag = probe.record(DiagnosticArray, "/fresh/diagnostics",
+                            keep=lambda m: diagnostic_values(m, "physics"))
+        assert wait(lambda: diag.last() is not None and diag.last().get("resets") == "2", 10.0), diag.last()
+    finally:
+        probe.close()
+        group.stop_all()
 
 
 def test_no_torque_command_times_out_to_the_brake_then_zero(sim: Sim) -> None:

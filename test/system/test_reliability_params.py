@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import executable
+from conftest import CONFIG, executable
 from reliability_common import write_params
 
 NODES = ("simulator", "controller")
@@ -65,24 +65,25 @@ def _params_file(tmp: Path, case: str) -> Path:
     return write_params(path, vehicle=spec.get("vehicle"), drop=spec.get("drop", ()), sections=spec.get("sections"))
 
 
-@pytest.fixture(scope="module")
-def outcomes(tmp_path_factory: pytest.TempPathFactory, ros_env_module: dict[str, str]) -> dict[tuple[str, str], tuple[int | None, str, float, str]]:
-    """(case, node) -> (exit code, or None if it started up or still runs after 30 s; output; seconds; params file)."""
-    tmp = tmp_path_factory.mktemp("params")
+def _run_all(commands: dict[tuple[str, str], tuple[list[str], str]], tmp: Path, env: dict[str, str],
+             ) -> dict[tuple[str, str], tuple[int | None, str, float, str]]:
+    """Start every command at once and see how each ends (30 s limit; the running ones are then stopped).
+
+    ``commands``: (case, node) -> (argv, params file). Returns (case, node) -> (exit code, or
+    None if it started up or still runs after 30 s; output; seconds; params file).
+    """
     procs = {}
-    for case in CASES:
-        path = _params_file(tmp, case)
-        for node in NODES:
-            log = tmp / f"{case}_{node}.log"
-            with log.open("wb") as handle:
-                procs[(case, node)] = (subprocess.Popen(  # noqa: S603
-                    [executable(node), "--ros-args", "--params-file", str(path)],
-                    stdout=handle, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=ros_env_module,
-                    start_new_session=True,
-                ), time.monotonic(), log, str(path))
+    for key, (argv, path) in commands.items():
+        log = tmp / f"{key[0]}_{key[1]}.log"
+        with log.open("wb") as handle:
+            procs[key] = (subprocess.Popen(  # noqa: S603
+                argv, stdout=handle, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
+                start_new_session=True,
+            ), time.monotonic(), log, path)
     out = {}
     deadline = time.monotonic() + 30.0
-    started = ("simulator: ", "controller: ")  # the start-up log line: the node accepted its parameters
+    # the start-up log line (logger `simulator` or `robot1.simulator`): the node accepted its parameters
+    started = ("]: simulator: ", "]: controller: ")
     try:
         while len(out) < len(procs) and time.monotonic() < deadline:
             for key, (proc, t0, log, path) in procs.items():
@@ -90,7 +91,7 @@ def outcomes(tmp_path_factory: pytest.TempPathFactory, ros_env_module: dict[str,
                     continue
                 if proc.poll() is not None:
                     out[key] = (proc.returncode, "", time.monotonic() - t0, path)
-                elif any(f"[{key[1]}]: {s}" in log.read_text(errors="replace") for s in started):
+                elif any(s in log.read_text(errors="replace") for s in started):
                     out[key] = (None, "", time.monotonic() - t0, path)  # running: it took the file
             time.sleep(0.1)
         for key, (proc, t0, _log, path) in procs.items():
@@ -106,6 +107,18 @@ def outcomes(tmp_path_factory: pytest.TempPathFactory, ros_env_module: dict[str,
                 proc.kill()
                 proc.wait(timeout=10)
     return {k: (c, procs[k][2].read_text(errors="replace"), s, p) for k, (c, _, s, p) in out.items()}
+
+
+@pytest.fixture(scope="module")
+def outcomes(tmp_path_factory: pytest.TempPathFactory, ros_env_module: dict[str, str]) -> dict[tuple[str, str], tuple[int | None, str, float, str]]:
+    """(case, node) -> (exit code, or None if it started up or still runs after 30 s; output; seconds; params file)."""
+    tmp = tmp_path_factory.mktemp("params")
+    commands = {}
+    for case in CASES:
+        path = _params_file(tmp, case)
+        for node in NODES:
+            commands[(case, node)] = ([executable(node), "--ros-args", "--params-file", str(path)], str(path))
+    return _run_all(commands, tmp, ros_env_module)
 
 
 @pytest.fixture(scope="module")
@@ -129,3 +142,80 @@ def test_bad_parameter_stops_the_node_at_start_up_naming_it(
     assert expected in output, f"the message does not name {expected!r}:\n{output[-1500:]}"
     assert "Traceback" not in output, f"a traceback instead of a message:\n{output[-2500:]}"
     assert "publishing at" not in output and "controller: inverse_dynamics" not in output  # never started
+
+
+# -- -p overrides: an unknown name stops the node; node-qualified ones apply under a namespace
+
+TYPO = {"simulator": ("physics_rat", "physics_rate"), "controller": ("torqe_limit", "torque_limit")}
+#: case -> (namespace or None, node-qualified?)
+OVERRIDE_CASES = {
+    "plain": (None, False),
+    "qualified": (None, True),
+    "plain_ns": ("/robot1", False),
+    "qualified_ns": ("/robot1", True),
+}
+#: node -> (a correct node-qualified override, what its start-up log line then says)
+GOOD = {"simulator": ("time_mode:=lockstep", "time mode lockstep"),
+        "controller": ("controller_type:=kinematic", "controller: kinematic on the")}
+
+
+@pytest.fixture(scope="module")
+def override_outcomes(tmp_path_factory: pytest.TempPathFactory, ros_env_module: dict[str, str],
+                      ) -> dict[tuple[str, str], tuple[int | None, str, float, str]]:
+    """(case, node) -> as ``outcomes``, for the typo cases, the correct overrides and params-file sections."""
+    tmp = tmp_path_factory.mktemp("overrides")
+    config = str(CONFIG)
+    commands: dict[tuple[str, str], tuple[list[str], str]] = {}
+    for case, (namespace, qualified) in OVERRIDE_CASES.items():
+        ns = ["-r", f"__ns:={namespace}"] if namespace else []
+        for node in NODES:
+            rule = f"{node}:{TYPO[node][0]}:=5.0" if qualified else f"{TYPO[node][0]}:=5.0"
+            commands[(case, node)] = ([executable(node), "--ros-args", "--params-file", config, *ns, "-p", rule], config)
+    for node in NODES:
+        rule = GOOD[node][0]
+        commands[("good_ns", node)] = ([executable(node), "--ros-args", "--params-file", config,
+                                        "-r", "__ns:=/robot1", "-p", f"{node}:{rule}"], config)
+        name, value = rule.split(":=")
+        good = write_params(tmp / f"section_{node}.yaml", sections={f"/robot1/{node}": {name: value}})
+        commands[("section_ns", node)] = ([executable(node), "--ros-args", "--params-file", str(good),
+                                           "-r", "__ns:=/robot1"], str(good))
+        bad = write_params(tmp / f"bad_section_{node}.yaml", sections={f"/robot1/{node}": {TYPO[node][0]: 5.0}})
+        commands[("bad_section_ns", node)] = ([executable(node), "--ros-args", "--params-file", str(bad),
+                                               "-r", "__ns:=/robot1"], str(bad))
+    return _run_all(commands, tmp, ros_env_module)
+
+
+@pytest.mark.parametrize("node", NODES)
+@pytest.mark.parametrize("case", list(OVERRIDE_CASES))
+def test_override_of_an_unknown_parameter_stops_the_node_suggesting_the_nearest(
+    override_outcomes: dict[tuple[str, str], tuple[int | None, str, float, str]], case: str, node: str
+) -> None:
+    """``-p controller:torqe_limit:=5.0`` (or plain, or under ``__ns``) is not ignored: exit code 2, the name."""
+    code, output, _seconds, _path = override_outcomes[(case, node)]
+    typo, meant = TYPO[node]
+    assert code == 2, f"{node} {case}: exit code {code}:\n{output[-1500:]}"
+    assert f"{node}: unknown parameter '{typo}' (did you mean '{meant}'?)" in output, output[-1500:]
+    assert "Traceback" not in output, output[-2500:]
+    assert "]: simulator: " not in output and "]: controller: " not in output  # never started
+
+
+@pytest.mark.parametrize("node", NODES)
+@pytest.mark.parametrize("case", ["good_ns", "section_ns"])
+def test_node_qualified_override_and_fqn_section_apply_under_a_namespace(
+    override_outcomes: dict[tuple[str, str], tuple[int | None, str, float, str]], case: str, node: str
+) -> None:
+    """``-r __ns:=/robot1 -p simulator:time_mode:=lockstep`` applies (rcl alone ignores it), as a params-file
+    section ``/robot1/simulator:`` does."""
+    code, output, _seconds, _path = override_outcomes[(case, node)]
+    assert code is None, f"{node} {case} did not start (exit code {code}):\n{output[-1500:]}"
+    assert f"[robot1.{node}]: " in output, output[-1500:]
+    assert GOOD[node][1] in output, f"{node} {case}: the override was not applied:\n{output[-1500:]}"
+
+
+@pytest.mark.parametrize("node", NODES)
+def test_unknown_key_in_the_fully_qualified_section_is_refused(
+    override_outcomes: dict[tuple[str, str], tuple[int | None, str, float, str]], node: str
+) -> None:
+    code, output, _seconds, path = override_outcomes[("bad_section_ns", node)]
+    assert code == 2, output[-1500:]
+    assert f"{TYPO[node][0]}: unknown parameter in params file {path} (section '/robot1/{node}')" in output, output
