@@ -22,6 +22,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 __all__ = ["MotorLimits", "available_torque"]
 
@@ -40,6 +41,18 @@ def available_torque(omega: np.ndarray, stall_torque: float, no_load_speed: floa
         # inf * 0 is nan: beyond w0 there is no drive even without a torque limit
         return np.where(fraction > 0.0, math.inf, 0.0)
     return stall_torque * fraction
+
+
+@njit(cache=True, nogil=True)
+def _clamp(tau: np.ndarray, omega: np.ndarray, stall: float, no_load: float, out: np.ndarray) -> None:
+    """:meth:`MotorLimits.clamp` compiled: the simulator calls it at every physics step (~1 us, numpy ~10 us)."""
+    for i in range(tau.shape[0]):
+        t = tau[i]
+        bound = stall
+        if t * omega[i] > 0.0:  # driving: the torque falls linearly with speed, none beyond the no-load speed
+            fraction = 1.0 - abs(omega[i]) / no_load
+            bound = stall * fraction if fraction > 0.0 else 0.0
+        out[i] = min(max(t, -bound), bound)
 
 
 @dataclass(frozen=True)
@@ -79,7 +92,11 @@ class MotorLimits:
     def clamp(self, tau: np.ndarray, omega: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """Clamp the torques ``tau`` (2n,) [N m] to the envelope at the wheel speeds ``omega`` (2n,) [rad/s].
 
-        Returns ``out`` (a new array if None) holding ``sign(tau) min(|tau|, bound)``.
+        Returns ``out`` (a new array if None) holding ``sign(tau) min(|tau|, bound)`` with the
+        bound of :meth:`bounds`.
         """
-        bound = self.bounds(tau, omega)
-        return np.clip(tau, -bound, bound, out=out)
+        tau = np.ascontiguousarray(tau, dtype=float)
+        if out is None:
+            out = np.empty_like(tau)
+        _clamp(tau, np.ascontiguousarray(omega, dtype=float), float(self.stall_torque), float(self.no_load_speed), out)
+        return out

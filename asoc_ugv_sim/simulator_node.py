@@ -349,6 +349,7 @@ class SimulatorNode(Node):
         self.model.step(scratch, self._zero, self._dt)
         self.model.caster_rates(scratch)
         WheelOdometry(self.vehicle).update(np.zeros(2 * n), np.zeros(n), np.zeros(n), self._dt)
+        self._gate.motor.clamp(self._zero, self._zero)
 
         # time: step counter k, t = k dt
         self._k = 0

@@ -349,8 +349,10 @@ def test_simulator_commands_timeout_rejection_clamp_reset(processes: Processes, 
     pub = obs.node.create_publisher(Float64MultiArray, "/wheel_torque_controller/commands", RELIABLE)
     obs.start()
     timeout = 1.0  # [s] long enough that the test's own 50 ms resends never miss it on a busy machine
+    # wheel_speed_limit .inf: a flat +-5 N m clamp here (the speed-dependent envelope: test_reliability_commands)
     processes.start("simulator", node("simulator", f"command_timeout:={timeout}", "torque_limit:=5.0",
-                                      "initial_x:=1.5", "initial_yaw:=0.5", "diagnostics_period:=0.5"))
+                                      "wheel_speed_limit:=.inf", "initial_x:=1.5", "initial_yaw:=0.5",
+                                      "diagnostics_period:=0.5"))
     # (the simulator publishes /joint_states before /odom: wait for both)
     assert wait(lambda: obs.last("/joint_states") is not None and obs.last("/odom") is not None
                 and pub.get_subscription_count() > 0, START), processes.dump_logs()
