@@ -10,11 +10,14 @@ torque), the status changes to publish in order, and the log lines
 control law.
 
 States (the status strings)
-    ``idle`` (no path yet, or holding the pose an empty path or an abort left),
-    ``tracking``, ``complete`` (the end of the path reached: its last pose is
-    held), ``stale_odometry`` (no valid state this tick, while there is something
-    to track; the status before it comes back with the state) and
-    ``rejected: <why>`` (the last path was rejected; the current one goes on).
+    ``idle`` (no path yet, or stopping and holding after an empty path),
+    ``tracking``, ``complete`` (the reference ended and the vehicle is within
+    ``xy_goal_tolerance`` [m] and ``yaw_goal_tolerance`` [rad] of the last pose,
+    which is held), ``aborted: <why>`` (the path or hold was aborted: the vehicle
+    stops from where it is and holds), ``stale_odometry`` (no valid state this
+    tick, while there is something to track; the status before it comes back
+    with the state) and ``rejected: <why>`` (the last path was rejected; the
+    current one goes on).
 
 Rules
     * Prepend: a path whose first pose is farther than ``start_tolerance`` [m]
@@ -24,10 +27,28 @@ Rules
       nominal rates anyway).
     * A path starts at the first tick with a valid state after its receipt (the
       trajectory time is 0 there); a new path preempts the current one.
+    * Stop: an empty path, and every abort, end in the active stop
+      (:class:`~asoc_ugv_control.stop.StopProfile`): from the measured pose and
+      velocity, decelerate along the velocity at ``max_decel`` [m/s^2] (yaw rate
+      at ``max_yaw_decel`` [rad/s^2]) to rest, then hold that pose.
     * Abort: no valid state while tracking aborts the path (its reference runs on
       in time while the vehicle is not controlled: resuming it later would pull
       the vehicle towards a point metres away); when the state returns the
-      vehicle holds the pose it is at, status ``idle``.
+      vehicle stops from where it is, status ``aborted: no valid state while
+      tracking``. The node aborts with the reasons of the
+      :class:`~asoc_ugv_control.safety.SafetyMonitor` (:meth:`PathTracker.abort`).
+    * Completion: ``complete`` only once the reference has ended and the vehicle
+      is within the goal tolerances of its last pose; until then ``tracking``,
+      the last pose held.
+    * Progress (Nav2's SimpleProgressChecker): while tracking, the vehicle must
+      move ``required_movement_radius`` [m] within ``movement_time_allowance`` [s]
+      whenever it should be moving (the reference moved that far in the window,
+      or it has ended with the vehicle outside the goal tolerances); else the
+      path aborts: ``aborted: no progress: ...``.
+    * Validation (:func:`check_path`, once where a decoded path enters): a
+      non-finite pose or stamp, a coordinate beyond ``max_coordinate`` [m], or a
+      duration (stamps, or the built trajectory's) beyond ``max_path_duration``
+      [s] is rejected, ``rejected: <why>``.
 
 :class:`PathBuilder` (timer mode) decodes and builds paths on one worker thread
 so that a long path does not delay the control ticks; the latest path wins, a
@@ -49,6 +70,7 @@ import numpy as np
 
 from asoc_ugv_sim.model import wrap_angle
 
+from .stop import StopProfile
 from .trajectory import CornerMode, Reference, Trajectory, TrajectoryError
 
 __all__ = [
@@ -58,6 +80,7 @@ __all__ = [
     "PathTracker",
     "PreparedPath",
     "TrackerConfig",
+    "check_path",
     "describe_path",
 ]
 
@@ -66,6 +89,8 @@ TRACKING = "tracking"
 COMPLETE = "complete"
 STALE = "stale_odometry"
 REJECTED = "rejected: "  # + why
+ABORTED = "aborted: "  # + why
+STALE_ABORT = "no valid state while tracking"
 
 
 class Event(NamedTuple):
@@ -88,6 +113,14 @@ class TrackerConfig:
     start_tolerance: float = 0.05  # [m] prepend the current pose beyond this distance from the first pose
     start_yaw_tolerance: float = 0.1  # [rad] ... or beyond this heading difference
     sample_hold: float = 0.0  # [s] ``hold`` of Trajectory.sample (zero-order-hold compensation), 0: off
+    max_decel: float = 2.0  # [m/s^2] the active stop
+    max_yaw_decel: float = 4.0  # [rad/s^2] the active stop, yaw
+    xy_goal_tolerance: float = 0.05  # [m] complete within this distance of the last pose
+    yaw_goal_tolerance: float = 0.1  # [rad] ... and this heading difference
+    required_movement_radius: float = 0.5  # [m] progress check: move this far ...
+    movement_time_allowance: float = 10.0  # [s] ... within this time (math.inf: no check)
+    max_coordinate: float = 1e5  # [m] largest |x|, |y| of a path
+    max_path_duration: float = 86_400.0  # [s] longest path (stamps or built trajectory)
 
 
 @dataclass
@@ -135,22 +168,97 @@ def describe_path(poses: np.ndarray, stamps: np.ndarray, nominal_speed: float) -
     return events
 
 
+def check_path(poses: np.ndarray, stamps: np.ndarray, max_coordinate: float, max_duration: float) -> str | None:
+    """Why a decoded path must be rejected (None: it may be tracked).
+
+    Parameters
+    ----------
+    poses : ndarray (N, 3)
+        ``x [m], y [m], yaw [rad]``.
+    stamps : ndarray (N,)
+        [s] relative to the first pose.
+    max_coordinate : float
+        [m] the largest ``|x|``, ``|y|`` accepted.
+    max_duration : float
+        [s] the largest stamp span accepted.
+    """
+    if poses.shape[0] == 0:
+        return None
+    bad = ~np.isfinite(poses).all(axis=1)
+    if bad.any():
+        i = int(np.argmax(bad))
+        return f"pose {i} is not finite: {poses[i].tolist()}"
+    bad = ~np.isfinite(stamps)
+    if bad.any():
+        return f"pose {int(np.argmax(bad))}: stamp {stamps[int(np.argmax(bad))]!r} is not finite"
+    far = (np.abs(poses[:, :2]) > max_coordinate).any(axis=1)
+    if far.any():
+        i = int(np.argmax(far))
+        return (f"pose {i}: coordinate ({poses[i, 0]:.6g}, {poses[i, 1]:.6g}) m beyond "
+                f"max_coordinate {max_coordinate:g} m")
+    span = float(np.ptp(stamps))
+    if span > max_duration:
+        return f"path stamps span {span:.6g} s > max_path_duration {max_duration:g} s"
+    return None
+
+
+class ProgressChecker:
+    """Nav2's SimpleProgressChecker for a reference: the vehicle must move when it should.
+
+    Within every window of ``allowance`` [s] the vehicle must move ``radius`` [m]
+    from where the window began, if the reference moved that far in it (or the
+    caller says the vehicle should move, e.g. the reference ended short of the goal).
+    """
+
+    def __init__(self, radius: float, allowance: float) -> None:
+        self.radius = radius  # [m]
+        self.allowance = allowance  # [s]
+        self._pose = np.zeros(2)  # [m] the vehicle at the window's start
+        self._ref = np.zeros(2)  # [m] the reference at the window's start
+        self._t_ns = 0
+
+    def start(self, now_ns: int, position: np.ndarray, reference: np.ndarray) -> None:
+        """Begin a window at ``now_ns`` [ns] with the vehicle and reference at these ``X, Y`` [m]."""
+        self._pose = np.array(position[:2], dtype=float)
+        self._ref = np.array(reference[:2], dtype=float)
+        self._t_ns = now_ns
+
+    def check(self, now_ns: int, position: np.ndarray, reference: np.ndarray, should_move: bool) -> str | None:
+        """One tick: the reason to abort, or None (a new window begins when the last one passed)."""
+        moved = math.hypot(position[0] - self._pose[0], position[1] - self._pose[1])
+        if moved > self.radius:
+            self.start(now_ns, position, reference)
+            return None
+        waited = (now_ns - self._t_ns) * 1e-9  # [s]
+        if waited <= self.allowance:
+            return None
+        led = math.hypot(reference[0] - self._ref[0], reference[1] - self._ref[1])
+        if should_move or led > self.radius:
+            return (f"no progress: moved {moved:.2f} m < required_movement_radius {self.radius:g} m in "
+                    f"movement_time_allowance {self.allowance:g} s")
+        self.start(now_ns, position, reference)
+        return None
+
+
 class PathTracker:
     """The path state machine; see the module docstring.
 
     Parameters
     ----------
     config : TrackerConfig
-        Trajectory options and the prepend tolerances.
+        Trajectory options, the prepend and goal tolerances, the stop and the progress check.
     """
 
     def __init__(self, config: TrackerConfig) -> None:
         self.config = config
         self._pending: tuple[np.ndarray, np.ndarray] | None = None  # to build at the next valid tick
         self._trajectory: Trajectory | None = None
-        self._hold: Reference | None = None
+        self._stop: StopProfile | None = None  # stopping, then holding its rest pose
+        self._stop_t0_ns = 0  # [ns] when the stop began
+        self._restop: str | None = None  # abort with this reason at the next valid tick (the state was lost)
         self._t0_ns = 0  # [ns] when the trajectory started
         self._complete = False
+        self._progress = ProgressChecker(config.required_movement_radius, config.movement_time_allowance)
         self._status = IDLE
         self._base_status = IDLE  # the status a valid state brings back after stale_odometry
 
@@ -168,8 +276,13 @@ class PathTracker:
 
     @property
     def holding(self) -> Reference | None:
-        """The pose held at rest (after an empty path or an abort), or None."""
-        return self._hold
+        """The pose a stop comes to and holds at rest (after an empty path or an abort), or None."""
+        return self._stop.sample(math.inf) if self._stop is not None else None
+
+    @property
+    def stop(self) -> StopProfile | None:
+        """The active stop (after an empty path or an abort), or None."""
+        return self._stop
 
     @property
     def pending(self) -> bool:
@@ -178,10 +291,20 @@ class PathTracker:
 
     @property
     def active(self) -> bool:
-        """Whether there is anything to track or start (a trajectory, a hold or a pending path)."""
-        return self._trajectory is not None or self._hold is not None or self._pending is not None
+        """Whether there is anything to track or start (a trajectory, a stop or hold, a pending path)."""
+        return (self._trajectory is not None or self._stop is not None or self._pending is not None
+                or self._restop is not None)
+
+    @property
+    def tracking(self) -> bool:
+        """Whether a path is being tracked and not complete (the tracking error bound applies)."""
+        return self._trajectory is not None and not self._complete
 
     # -- paths -----------------------------------------------------------------------------------
+
+    def check(self, poses: np.ndarray, stamps: np.ndarray) -> str | None:
+        """Why a decoded path is rejected under this configuration (:func:`check_path`), or None."""
+        return check_path(poses, stamps, self.config.max_coordinate, self.config.max_path_duration)
 
     def build(self, poses: np.ndarray, stamps: np.ndarray, pose: np.ndarray) -> tuple[Trajectory, list[Event]]:
         """Build the trajectory of a path for a vehicle at ``pose`` (prepended if away from the start).
@@ -191,7 +314,7 @@ class PathTracker:
         Raises
         ------
         TrajectoryError
-            If the poses or stamps cannot make a trajectory.
+            If the poses or stamps cannot make a trajectory, or it lasts beyond ``max_path_duration``.
         """
         cfg = self.config
         events = []
@@ -209,6 +332,9 @@ class PathTracker:
             poses, stamps, nominal_speed=cfg.nominal_speed, nominal_yaw_rate=cfg.nominal_yaw_rate,
             corner=cfg.corner, max_accel=cfg.max_accel, max_yaw_accel=cfg.max_yaw_accel,
         )
+        if not traj.duration <= cfg.max_path_duration:  # also NaN
+            raise TrajectoryError(f"path duration {traj.duration:.6g} s > max_path_duration "
+                                  f"{cfg.max_path_duration:g} s")
         return traj, events
 
     def reject(self, why: str) -> Output:
@@ -221,9 +347,28 @@ class PathTracker:
         """Take a new decoded path (N = 0: stop and hold); it is built and started at the next valid tick."""
         self._pending = (poses, stamps)
 
+    def abort(self, why: str, now_ns: int, pose: np.ndarray, velocity: np.ndarray) -> Output:
+        """Abort what is tracked or held (``why``): stop from ``pose``/``velocity``, status ``aborted: <why>``.
+
+        Nothing happens with nothing to track or hold; a pending path still starts at the next tick.
+        """
+        out = Output()
+        if self._trajectory is None and self._stop is None and self._restop is None:
+            return out
+        why = self._restop or why  # the state was lost first: that is the cause
+        self._restop = None
+        what = "path" if self.tracking else "hold"
+        self._begin_stop(now_ns, pose, velocity, ABORTED + why, out)
+        rest = self._stop.rest  # type: ignore[union-attr]
+        out.events.append(Event(logging.ERROR, f"{what} aborted: {why}; stopping at x {rest[0]:.3f} m, "
+                                               f"y {rest[1]:.3f} m until a new path comes"))
+        out.reference = self._stop.sample(0.0)  # type: ignore[union-attr]
+        return out
+
     # -- ticks -----------------------------------------------------------------------------------
 
-    def update(self, now_ns: int, pose: np.ndarray, ready: PreparedPath | None = None) -> Output:
+    def update(self, now_ns: int, pose: np.ndarray, ready: PreparedPath | None = None,
+               velocity: np.ndarray | None = None) -> Output:
         """One tick with a valid state: start what is pending, sample the reference, detect completion.
 
         Parameters
@@ -234,25 +379,31 @@ class PathTracker:
             The measured pose ``X [m], Y [m], phi [rad]``.
         ready : PreparedPath, optional
             A path the worker has made ready since the last tick; it starts now.
+        velocity : ndarray (3,), optional
+            The measured inertial velocity ``Xdot, Ydot [m/s], phidot [rad/s]`` (a stop starts from it;
+            default at rest).
         """
         out = Output()
+        velocity = np.zeros(3) if velocity is None else velocity
         if self._status == STALE:
             self._set_status(self._base_status, out)
         if ready is not None:
             self._accept(ready, now_ns, out)
         if self._pending is not None:
-            self._start_pending(pose, now_ns, out)
+            self._restop = None  # a new path preempts the abort of the lost one
+            self._start_pending(now_ns, pose, velocity, out)
+        elif self._restop is not None:
+            aborted = self.abort(self._restop, now_ns, pose, velocity)
+            out.statuses += aborted.statuses
+            out.events += aborted.events
         traj = self._trajectory
         if traj is not None:
             out.t = t = (now_ns - self._t0_ns) * 1e-9
             out.reference = traj.sample(t, hold=self.config.sample_hold)
-            if not self._complete and t >= traj.duration:
-                self._complete = True
-                self._base_status = COMPLETE
-                self._set_status(COMPLETE, out)
-                out.events.append(Event(logging.INFO, f"path complete (t = {t:.3f} s); holding the last pose"))
-        elif self._hold is not None:
-            out.reference = self._hold
+            if not self._complete:
+                self._check_goal(now_ns, t, pose, velocity, out)
+        if self._stop is not None:
+            out.reference = self._stop.sample((now_ns - self._stop_t0_ns) * 1e-9)
         return out
 
     def no_state(self, why: str, *, building: bool = False) -> Output:
@@ -266,11 +417,11 @@ class PathTracker:
         out.events.append(Event(logging.WARNING, f"zero torque: {why}", throttle=True))
         if self._trajectory is not None and self._pending is None:
             self._trajectory = None
-            self._hold = None
-            self._pending = (np.empty((0, 3)), np.empty(0))  # hold the pose the state comes back with
-            self._base_status = IDLE
-            out.events.append(Event(logging.ERROR, "path aborted: no valid state while tracking; "
-                                                   "the vehicle will hold its pose until a new path comes"))
+            self._stop = None
+            self._restop = STALE_ABORT  # stop from where the vehicle is when the state comes back
+            self._base_status = ABORTED + STALE_ABORT
+            out.events.append(Event(logging.ERROR, f"path aborted: {STALE_ABORT}; the vehicle will stop "
+                                                   "where it is when the state comes back"))
         self._set_status(STALE, out)
         return out
 
@@ -281,6 +432,34 @@ class PathTracker:
             self._status = status
             out.statuses.append(status)
 
+    def _check_goal(self, now_ns: int, t: float, pose: np.ndarray, velocity: np.ndarray, out: Output) -> None:
+        """Completion by tolerance once the reference has ended; the progress check until then."""
+        cfg = self.config
+        ref = out.reference.position  # type: ignore[union-attr]
+        ended = t >= self._trajectory.duration  # type: ignore[union-attr]
+        reached = (math.hypot(pose[0] - ref[0], pose[1] - ref[1]) <= cfg.xy_goal_tolerance
+                   and abs(float(wrap_angle(pose[2] - ref[2]))) <= cfg.yaw_goal_tolerance)
+        if ended and reached:
+            self._complete = True
+            self._base_status = COMPLETE
+            self._set_status(COMPLETE, out)
+            out.events.append(Event(logging.INFO, f"path complete (t = {t:.3f} s); holding the last pose"))
+            return
+        why = self._progress.check(now_ns, pose, ref, should_move=ended)
+        if why is not None:
+            aborted = self.abort(why, now_ns, pose, velocity)
+            out.statuses += aborted.statuses
+            out.events += aborted.events
+
+    def _begin_stop(self, now_ns: int, pose: np.ndarray, velocity: np.ndarray, status: str, out: Output) -> None:
+        cfg = self.config
+        self._trajectory = None
+        self._complete = False
+        self._stop = StopProfile(pose, velocity, cfg.max_decel, cfg.max_yaw_decel)
+        self._stop_t0_ns = now_ns
+        self._base_status = status
+        self._set_status(status, out)
+
     def _accept(self, ready: PreparedPath, now_ns: int, out: Output) -> None:
         if ready.why is not None:
             self._set_status(REJECTED + ready.why, out)
@@ -288,18 +467,20 @@ class PathTracker:
             self._pending = (ready.poses, ready.stamps)  # type: ignore[assignment]
         else:
             self._pending = None
+            self._restop = None
             self._install(ready.trajectory, now_ns, out)
 
-    def _start_pending(self, pose: np.ndarray, now_ns: int, out: Output) -> None:
+    def _start_pending(self, now_ns: int, pose: np.ndarray, velocity: np.ndarray, out: Output) -> None:
         poses, stamps = self._pending  # type: ignore[misc]
         self._pending = None
         if poses.shape[0] == 0:
-            self._trajectory = None
-            self._hold = Reference(pose.copy(), np.zeros(3), np.zeros(3))
-            self._complete = False
-            self._base_status = IDLE
-            self._set_status(IDLE, out)
-            out.events.append(Event(logging.INFO, f"holding x {pose[0]:.3f} m, y {pose[1]:.3f} m"))
+            self._begin_stop(now_ns, pose, velocity, IDLE, out)
+            stop = self._stop
+            if stop.speed > 0.0 or stop.yaw_rate != 0.0:  # type: ignore[union-attr]
+                out.events.append(Event(logging.INFO, f"stopping from {stop.speed:.3f} m/s "  # type: ignore[union-attr]
+                                                      f"within {stop.distance:.3f} m"))  # type: ignore[union-attr]
+            rest = stop.rest  # type: ignore[union-attr]
+            out.events.append(Event(logging.INFO, f"holding x {rest[0]:.3f} m, y {rest[1]:.3f} m"))
             return
         try:
             traj, events = self.build(poses, stamps, pose)
@@ -308,13 +489,15 @@ class PathTracker:
             self._set_status(REJECTED + str(exc), out)
             return
         out.events.extend(events)
-        self._install(traj, now_ns, out)
+        self._install(traj, now_ns, out, pose)
 
-    def _install(self, traj: Trajectory, now_ns: int, out: Output) -> None:
+    def _install(self, traj: Trajectory, now_ns: int, out: Output, pose: np.ndarray | None = None) -> None:
         self._trajectory = traj
-        self._hold = None
+        self._stop = None
         self._t0_ns = now_ns
         self._complete = False
+        start = traj.sample(0.0).position
+        self._progress.start(now_ns, start if pose is None else pose, start)
         self._base_status = TRACKING
         self._set_status(TRACKING, out)
         out.started = True

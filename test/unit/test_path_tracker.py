@@ -19,6 +19,7 @@ T0 = 10_000_000_000  # [ns] time of the first tick
 LINE = np.array([(0.0, 0.0, 0.0), (1.0, 0.0, 0.0)])  # 1 m along x
 UNTIMED = np.zeros(2)  # all-zero stamps, as many tools publish them: timed at nominal_speed
 AT_START = np.zeros(3)
+AT_END = np.array((1.0, 0.0, 0.0))  # the end of LINE: within the goal tolerances
 
 
 def _tracker(**kw: Any) -> PathTracker:
@@ -61,13 +62,13 @@ def test_idle_tracking_complete_at_exact_times() -> None:
     assert out.statuses == []
     assert not out.started
     assert out.t == pytest.approx(1.0 - 1e-9)
-    out = tracker.update(T0 + 1_000_000_000, AT_START)  # t = duration: complete
+    out = tracker.update(T0 + 1_000_000_000, AT_END)  # t = duration and at the goal: complete
     assert out.t == 1.0
     assert out.statuses == ["complete"]
     assert _texts(out.events) == ["path complete (t = 1.000 s); holding the last pose"]
     np.testing.assert_array_equal(out.reference.position, [1.0, 0.0, 0.0])  # type: ignore[union-attr]
     np.testing.assert_array_equal(out.reference.velocity, np.zeros(3))  # type: ignore[union-attr]
-    out = tracker.update(T0 + 2_000_000_000, AT_START)  # holds the last pose, says it once
+    out = tracker.update(T0 + 2_000_000_000, AT_END)  # holds the last pose, says it once
     assert out.statuses == []
     assert out.events == []
     assert out.reference is not None
@@ -182,7 +183,7 @@ def test_no_state_while_tracking_aborts_and_the_returning_state_is_held() -> Non
     assert out.events == [
         Event(logging.WARNING, "zero torque: odometry or joint states 0.300 s old", throttle=True),
         Event(logging.ERROR, "path aborted: no valid state while tracking; "
-                             "the vehicle will hold its pose until a new path comes"),
+                             "the vehicle will stop where it is when the state comes back"),
     ]
     assert tracker.trajectory is None
     assert tracker.active
@@ -190,9 +191,10 @@ def test_no_state_while_tracking_aborts_and_the_returning_state_is_held() -> Non
     assert _texts(out.events) == ["zero torque: odometry or joint states 0.305 s old"]
     assert out.statuses == []
     back = np.array((0.7, 0.1, 0.0))  # the vehicle coasted on
-    out = tracker.update(T0 + 800_000_000, back)
-    assert out.statuses == ["idle"]
-    assert _texts(out.events) == ["holding x 0.700 m, y 0.100 m"]
+    out = tracker.update(T0 + 800_000_000, back)  # at rest: the stop is a hold where it is
+    assert out.statuses == ["aborted: no valid state while tracking"]
+    assert _texts(out.events) == ["path aborted: no valid state while tracking; stopping at x 0.700 m, "
+                                  "y 0.100 m until a new path comes"]
     np.testing.assert_array_equal(out.reference.position, back)  # type: ignore[union-attr]
 
 
@@ -208,7 +210,7 @@ def test_after_stale_odometry_the_base_status_comes_back() -> None:
     # A completed path comes back as complete (also aborted by a lost state: its reference ended).
     tracker = _tracker()
     _tracking(tracker)
-    tracker.update(T0 + 1_000_000_000, AT_START)
+    tracker.update(T0 + 1_000_000_000, AT_END)
     assert tracker.status == "complete"
     tracker.set_path(LINE, UNTIMED)  # a new path pending: no abort, the status comes back first
     tracker.no_state("why")
