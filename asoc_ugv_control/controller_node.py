@@ -65,6 +65,7 @@ import functools
 import logging
 import math
 import time
+from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
@@ -74,22 +75,24 @@ from geometry_msgs.msg import Vector3Stamped
 from nav_msgs.msg import Odometry, Path
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSPolicyKind, QoSProfile, ReliabilityPolicy, qos_policy_name_from_kind
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, String
+from std_msgs.msg import Float64MultiArray, String, UInt32
 
 from asoc_ugv_sim import interface
-from asoc_ugv_sim.model import AsocModel, wrap_angle
-from asoc_ugv_sim.params import ParameterError
 from asoc_ugv_sim.conversions import ns_to_stamp, stamp_to_ns
+from asoc_ugv_sim.model import AsocModel, wrap_angle
 from asoc_ugv_sim.node_params import config_help, declare_config, declare_vehicle_params, param, vehicle_help
 from asoc_ugv_sim.node_runtime import run_node
+from asoc_ugv_sim.params import ParameterError
 from asoc_ugv_sim.path_codec import PathConversionError, decode_path
 
 from .controllers import InverseDynamicsController, KinematicController
 from .path_tracker import Event, Output, PathBuilder, PathTracker, PreparedPath, TrackerConfig, describe_path
-from .state_input import JointMap, NoState, odom_pose, read_state
+from .safety import SafetyConfig, SafetyMonitor, non_finite_output
+from .state_input import JointMap, MeasuredState, NoState, odom_pose, read_state
 from .trajectory import Reference
 
 __all__ = ["ControllerConfig", "ControllerNode", "main"]
@@ -136,6 +139,26 @@ class ControllerConfig:
         1000, "samples each publisher keeps for a slow reader (reliable, keep-last): a reader (a recorder) may "
         "fall this many commands behind before it loses one", lo=10, hi=100_000)
     diagnostics_period: float = param(1.0, "period of /diagnostics", unit="s", lo=0.1, hi=3600.0)
+    # Fail-safe (asoc_ugv_control.safety, .stop; docs/ros_interface.md). 0 = none for the bounds below
+    # that allow none (parameters must be finite): the tracker and monitor take math.inf.
+    max_tracking_error: float = param(1.0, "abort a path whose position error exceeds this (0: no bound)",
+                                      unit="m", lo=0.0, hi=1e6)
+    max_tick_gap: float = param(0.25, "abort on a control tick or state stamp this much later than the last "
+                                "(or earlier)", unit="s", gt=0.0, hi=3600.0)
+    pose_jump_margin: float = param(0.1, "abort on a position step beyond speed * interval + this", unit="m",
+                                    gt=0.0, hi=1e6)
+    max_decel: float = param(2.0, "active stop: linear deceleration", unit="m/s^2", gt=0.0, hi=1000.0)
+    max_yaw_decel: float = param(4.0, "active stop: yaw deceleration", unit="rad/s^2", gt=0.0, hi=1000.0)
+    xy_goal_tolerance: float = param(0.05, "complete once the reference ended within this of the last pose",
+                                     unit="m", gt=0.0, hi=1e6)
+    yaw_goal_tolerance: float = param(0.1, "... and within this heading", unit="rad", gt=0.0, hi=math.pi)
+    required_movement_radius: float = param(0.5, "progress check: the vehicle must move this far ...", unit="m",
+                                            gt=0.0, hi=1e6)
+    movement_time_allowance: float = param(10.0, "... within this time while it should move (0: no check)",
+                                           unit="s", lo=0.0, hi=1e6)
+    max_coordinate: float = param(1e5, "reject a path with a coordinate beyond this", unit="m", gt=0.0, hi=1e12)
+    max_path_duration: float = param(86_400.0, "reject a path lasting longer than this", unit="s", gt=0.0,
+                                     hi=1e9)
 
     def __post_init__(self) -> None:
         if not self.odom_frame:
@@ -159,7 +182,21 @@ class ControllerConfig:
             corner=self.corner,  # type: ignore[arg-type]  (checked against the choices)
             max_accel=self.max_accel, max_yaw_accel=self.max_yaw_accel, start_tolerance=self.start_tolerance,
             start_yaw_tolerance=self.start_yaw_tolerance, sample_hold=self.period if compensate else 0.0,
+            max_decel=self.max_decel, max_yaw_decel=self.max_yaw_decel, xy_goal_tolerance=self.xy_goal_tolerance,
+            yaw_goal_tolerance=self.yaw_goal_tolerance, required_movement_radius=self.required_movement_radius,
+            movement_time_allowance=_none_is_inf(self.movement_time_allowance),
+            max_coordinate=self.max_coordinate, max_path_duration=self.max_path_duration,
         )
+
+    def safety_config(self) -> SafetyConfig:
+        """Return the safety monitor's share of the parameters."""
+        return SafetyConfig(max_tick_gap=self.max_tick_gap, pose_jump_margin=self.pose_jump_margin,
+                            max_tracking_error=_none_is_inf(self.max_tracking_error))
+
+
+def _none_is_inf(value: float) -> float:
+    """Return a bound whose parameter 0 means none as the ROS-free code takes it (``math.inf``)."""
+    return value if value > 0.0 else math.inf
 
 
 def make_law(model: AsocModel, cfg: ControllerConfig) -> InverseDynamicsController | KinematicController:
@@ -233,6 +270,56 @@ def fill_error(msg: Vector3Stamped, now_ns: int, pose: np.ndarray, ref: Referenc
     msg.vector.z = float(wrap_angle(pose[2] - pd[2]))
 
 
+class PathDeduplicator:
+    """Take each /path message once although two subscriptions (latched, volatile) may both deliver it.
+
+    A message is known by its publisher's source timestamp and publication sequence
+    number (rclpy's MessageInfo): two publishers would have to publish in the same
+    nanosecond with the same sequence number to be confused.
+    """
+
+    def __init__(self, keep: int = 64) -> None:
+        self._order: deque[tuple[int, int]] = deque()
+        self._seen: set[tuple[int, int]] = set()
+        self._keep = keep
+
+    def first(self, info: Any) -> bool:
+        """Whether the message of this MessageInfo (a dict, or None) was not taken before."""
+        if not isinstance(info, dict) or not info.get("source_timestamp"):
+            return True  # nothing to know it by: take it
+        key = (int(info["source_timestamp"]), int(info.get("publication_sequence_number") or 0))
+        if key in self._seen:
+            return False
+        self._seen.add(key)
+        self._order.append(key)
+        if len(self._order) > self._keep:
+            self._seen.discard(self._order.popleft())
+        return True
+
+
+class PublisherWatch:
+    """Says once, naming the nodes, when a topic the controller reads has more than one publisher."""
+
+    def __init__(self, node: Node, topics: tuple[str, ...]) -> None:
+        self._node = node
+        self._names = {topic: node.resolve_topic_name(topic) for topic in topics}
+        self._warned: dict[str, tuple[str, ...]] = {}
+
+    def check(self) -> list[str]:
+        """Return the warnings of this check (a set of publishers is named once, until it changes)."""
+        out = []
+        for topic, name in self._names.items():
+            infos = self._node.get_publishers_info_by_topic(name)
+            nodes = tuple(sorted(f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos))
+            if len(nodes) <= 1:
+                self._warned.pop(topic, None)
+            elif self._warned.get(topic) != nodes:
+                self._warned[topic] = nodes
+                out.append(f"{len(nodes)} publishers on {name}: {', '.join(nodes)}; "
+                           "the controller takes whichever message came last")
+        return out
+
+
 class ControllerNode(Node):
     """The controller; see the module docstring. ``Node`` kwargs (e.g. ``context``) pass through."""
 
@@ -250,6 +337,9 @@ class ControllerNode(Node):
         self.controller.compute(pose, velocity, alpha, np.zeros(2 * n), at_rest)
         self.controller.reset()
         self.tracker = PathTracker(cfg.tracker_config())
+        self.monitor = SafetyMonitor(cfg.safety_config())
+        self._resets: int | None = None  # the simulator's reset count (simulator/resets), None: none yet
+        self._dedup = PathDeduplicator()
         # inputs (the latest of each)
         self._odom: Odometry | None = None
         self._joints: JointState | None = None
@@ -271,11 +361,8 @@ class ControllerNode(Node):
         self._pub_err = self.create_publisher(Vector3Stamped, "~/tracking_error", out)
         self._pub_status = self.create_publisher(String, "~/status", latched)
         self._pub_diag = self.create_publisher(DiagnosticArray, interface.DIAGNOSTICS, out)
-        # Raw: decode_path reads the poses straight into arrays (rclpy's own conversion of a
-        # 10^5-pose path into Python objects would stall the control loop for seconds).
-        self.create_subscription(Path, interface.PATH, self._on_path, latched, raw=True)
-        self.create_subscription(Odometry, interface.ODOM, self._on_odom, qos)
-        self.create_subscription(JointState, interface.JOINT_STATES, self._on_joints, qos)
+        self._subscribe(qos, latched)
+        self._watch = PublisherWatch(self, (interface.ODOM, interface.JOINT_STATES, interface.PATH))
 
         self._cmd_msg = Float64MultiArray()
         self._zero = np.zeros(2 * n)
@@ -298,6 +385,21 @@ class ControllerNode(Node):
 
     # -- inputs --------------------------------------------------------------------------------
 
+    def _subscribe(self, qos: QoSProfile, latched: QoSProfile) -> None:
+        # Raw: decode_path reads the poses straight into arrays (rclpy's own conversion of a
+        # 10^5-pose path into Python objects would stall the control loop for seconds). Two
+        # subscriptions: transient local (a path sent before the controller starts) and volatile
+        # (a volatile publisher, incompatible with the first); a latched publisher feeds both,
+        # so each message is taken once (PathDeduplicator).
+        events = SubscriptionEventCallbacks(incompatible_qos=functools.partial(self._on_incompatible, True))
+        self.create_subscription(Path, interface.PATH, self._on_path_info, latched, raw=True, event_callbacks=events)
+        volatile = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
+        events = SubscriptionEventCallbacks(incompatible_qos=functools.partial(self._on_incompatible, False))
+        self.create_subscription(Path, interface.PATH, self._on_path_info, volatile, raw=True, event_callbacks=events)
+        self.create_subscription(Odometry, interface.ODOM, self._on_odom, qos)
+        self.create_subscription(JointState, interface.JOINT_STATES, self._on_joints, qos)
+        self.create_subscription(UInt32, interface.RESETS, self._on_resets, latched)
+
     def _on_odom(self, msg: Odometry) -> None:
         self._odom = msg
         if self.config.lockstep:
@@ -310,6 +412,20 @@ class ControllerNode(Node):
         self._joints = msg
         if self.config.lockstep:
             self._answer_lockstep()
+
+    def _on_resets(self, msg: UInt32) -> None:
+        self._resets = int(msg.data)
+
+    def _on_incompatible(self, latched: bool, event: Any) -> None:
+        kind = event.last_policy_kind
+        if latched and kind == QoSPolicyKind.DURABILITY:  # a volatile publisher: the volatile subscription has it
+            return
+        self.get_logger().error(f"a /path publisher offers an incompatible {qos_policy_name_from_kind(kind)} "
+                                "policy: its paths do not arrive (publish reliable)")
+
+    def _on_path_info(self, data: bytes, info: Any) -> None:
+        if self._dedup.first(info):
+            self._on_path(data)
 
     def _on_path(self, data: bytes) -> None:
         if self._builder is not None:  # timer mode: decode and build in the worker
@@ -331,6 +447,8 @@ class ControllerNode(Node):
             path = decode_path(data, Path)
         except PathConversionError as exc:
             why = str(exc)
+        except Exception as exc:  # noqa: BLE001 - a malformed (latched) message must not end the node
+            why = f"path message does not decode: {type(exc).__name__}: {exc}"
         else:
             if path.frame_id != frame:
                 why = f"path frame {path.frame_id!r} is not the odometry frame {frame!r}"
@@ -338,6 +456,8 @@ class ControllerNode(Node):
                 wrong = path.first_pose_frame_not_in(("", frame))
                 if wrong is not None:
                     why = f"pose {wrong[0]}: frame {wrong[1]!r} is not the odometry frame {frame!r}"
+                else:
+                    why = self.tracker.check(path.poses, path.stamps)
         if why is not None:
             self.get_logger().error(f"path rejected: {why}")
             return PreparedPath(why=why)
@@ -368,6 +488,7 @@ class ControllerNode(Node):
         timeout = None if self.config.lockstep else self.config.odom_timeout
         state = read_state(self._odom, self._joints, self._joint_map, now_ns, timeout)
         if isinstance(state, NoState):
+            self.monitor.observe(now_ns, None, None, resets=self._resets)
             self._stats.stale_ticks += 1
             if state.malformed:  # as before: zero torque and a warning, the status stays
                 self.get_logger().warning(state.why, throttle_duration_sec=_THROTTLE)
@@ -375,15 +496,39 @@ class ControllerNode(Node):
                 self._apply(self.tracker.no_state(state.why, building=self._building()))
             self._publish_torque(self._zero)
             return
+        speed = math.hypot(state.velocity[0], state.velocity[1])
+        why = self.monitor.observe(now_ns, stamp_to_ns(self._odom.header.stamp), state.pose, speed,  # type: ignore[union-attr]
+                                   self._resets)
+        if why is not None:
+            self._apply(self.tracker.abort(why, now_ns, state.pose, state.velocity))
         ready = self._builder.take() if self._builder is not None else None
-        step = self.tracker.update(now_ns, state.pose, ready)
+        step = self.tracker.update(now_ns, state.pose, ready, state.velocity)
         self._apply(step)
         if step.started:
             self.controller.reset()
         ref = step.reference
+        why = self.monitor.tracking_error(state.pose, ref) if ref is not None and self.tracker.tracking else None
+        if why is not None:
+            step = self.tracker.abort(why, now_ns, state.pose, state.velocity)
+            self._apply(step)
+            ref = step.reference
         if ref is None:
             self._publish_torque(self._zero)
             return
+        tau = self._law(state, ref)
+        why = non_finite_output(tau, ref)
+        if why is not None:  # zero torque now, the active stop from the next tick
+            self._apply(self.tracker.abort(why, now_ns, state.pose, state.velocity))
+            self._publish_torque(self._zero)
+            return
+        self._publish_torque(tau)
+        fill_reference(self._ref_msg, now_ns, ref)
+        self._pub_ref.publish(self._ref_msg)
+        fill_error(self._err_msg, now_ns, state.pose, ref)
+        self._pub_err.publish(self._err_msg)
+
+    def _law(self, state: MeasuredState, ref: Reference) -> np.ndarray:
+        """Run the control law (timed for /diagnostics); zero torque if it refuses the inputs."""
         c0 = time.perf_counter()
         try:
             tau = self.controller.compute(state.pose, state.velocity, state.alpha, state.wheel_speeds, ref)
@@ -392,11 +537,7 @@ class ControllerNode(Node):
             self.get_logger().error(f"zero torque: {exc}", throttle_duration_sec=_THROTTLE)
             tau = self._zero
         self._stats.computed(time.perf_counter() - c0)
-        self._publish_torque(tau)
-        fill_reference(self._ref_msg, now_ns, ref)
-        self._pub_ref.publish(self._ref_msg)
-        fill_error(self._err_msg, now_ns, state.pose, ref)
-        self._pub_err.publish(self._err_msg)
+        return tau
 
     # -- outputs -------------------------------------------------------------------------------
 
@@ -434,6 +575,8 @@ class ControllerNode(Node):
             )
 
     def _on_diagnostics(self) -> None:
+        for text in self._watch.check():
+            self.get_logger().warning(text)
         current = self.tracker.status
         paths = self._paths + (self._builder.paths if self._builder is not None else 0)
         stats = self._stats.values()
@@ -443,7 +586,7 @@ class ControllerNode(Node):
         status = DiagnosticStatus()
         status.name = f"{self.get_name()}: control"
         status.hardware_id = "asoc_ugv_control"
-        bad = current == "stale_odometry" or current.startswith("rejected")
+        bad = current == "stale_odometry" or current.startswith(("rejected", "aborted"))
         status.level = DiagnosticStatus.WARN if bad else DiagnosticStatus.OK
         status.message = current
         status.values = [KeyValue(key=k, value=f"{v:.6g}" if isinstance(v, float) else str(v))

@@ -355,9 +355,9 @@ class PathTracker:
         out = Output()
         if self._trajectory is None and self._stop is None and self._restop is None:
             return out
+        what = "path" if self.tracking or self._restop is not None else "hold"
         why = self._restop or why  # the state was lost first: that is the cause
         self._restop = None
-        what = "path" if self.tracking else "hold"
         self._begin_stop(now_ns, pose, velocity, ABORTED + why, out)
         rest = self._stop.rest  # type: ignore[union-attr]
         out.events.append(Event(logging.ERROR, f"{what} aborted: {why}; stopping at x {rest[0]:.3f} m, "

@@ -24,6 +24,8 @@ __all__ = [
     "PATH_TOPIC",
     "REFERENCE_FRAME",
     "REFERENCE_TOPIC",
+    "RESETS",
+    "RESETS_TOPIC",
     "RESET_TOPIC",
     "STATUS_TOPIC",
     "TRACKING_ERROR_TOPIC",
@@ -42,6 +44,7 @@ JOINT_STATES = "joint_states"  # sensor_msgs/JointState
 COMMAND = "wheel_torque_controller/commands"  # std_msgs/Float64MultiArray, 2n wheel torques [N m]
 PATH = "path"  # nav_msgs/Path, transient local
 DIAGNOSTICS = "diagnostics"  # diagnostic_msgs/DiagnosticArray
+RESETS = "simulator/resets"  # std_msgs/UInt32, reliable, transient local, depth 1: resets since start
 
 # Absolute names of a vehicle at the root (what a bag of the main job holds).
 ODOM_TOPIC = "/" + ODOM
@@ -55,6 +58,7 @@ REFERENCE_TOPIC = "/controller/reference"  # the controller's private ~/referenc
 TRACKING_ERROR_TOPIC = "/controller/tracking_error"  # ~/tracking_error
 STATUS_TOPIC = "/controller/status"  # ~/status
 RESET_TOPIC = "/simulator/reset"  # the simulator's private ~/reset service
+RESETS_TOPIC = "/" + RESETS
 
 # Frames (REP 105).
 ODOM_FRAME = "odom"

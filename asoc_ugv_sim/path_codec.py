@@ -19,6 +19,7 @@ from .conversions import PathConversionError, path_to_poses, poses_from_arrays
 __all__ = ["DecodedPath", "PathConversionError", "decode_path"]
 
 _ENCAPSULATION = 4  # [bytes] CDR header before the payload; its second byte is 1 for little endian
+_MIN_POSE_BYTES = 64  # [bytes] a lower bound of a serialized PoseStamped (stamp 8, frame id >= 5, 7 doubles 56)
 
 
 @dataclass(frozen=True)
@@ -59,7 +60,8 @@ def decode_path(data: bytes, path_cls: Any = None) -> DecodedPath:
     Raises
     ------
     PathConversionError
-        As :func:`path_to_poses`, or for a message that does not parse.
+        As :func:`path_to_poses`, or for a message that does not parse (also what the
+        middleware's deserializer refuses, and a pose count that the bytes cannot hold).
     """
     try:
         if len(data) >= _ENCAPSULATION and data[1] == 1:  # CDR little endian
@@ -71,10 +73,12 @@ def decode_path(data: bytes, path_cls: Any = None) -> DecodedPath:
         if path_cls is None:
             from nav_msgs.msg import Path as path_cls  # noqa: PLC0415,N813
         msg = deserialize_message(data, path_cls)
-    except (struct.error, ValueError, IndexError) as exc:
-        if isinstance(exc, PathConversionError):
-            raise
-        raise PathConversionError(f"path message does not decode: {exc}") from None
+    except PathConversionError:
+        raise
+    # RuntimeError: rclpy's RMWError of a message the middleware cannot deserialize; MemoryError:
+    # a pose count beyond the buffer that the fallback still tries to allocate
+    except (struct.error, ValueError, IndexError, RuntimeError, MemoryError) as exc:
+        raise PathConversionError(f"path message does not decode: {type(exc).__name__}: {exc}") from None
     poses, stamps = path_to_poses(msg)
     return DecodedPath(msg.header.frame_id, tuple(ps.header.frame_id for ps in msg.poses), poses, stamps)
 
@@ -85,6 +89,8 @@ def _decode_path_strided(buf: bytes) -> DecodedPath | None:
     pos += -pos % 4
     (n,) = struct.unpack_from("<I", buf, 4 + pos)
     pos += 4
+    if n * _MIN_POSE_BYTES > len(buf) - 4 - pos:  # before allocating n poses: a corrupt count
+        raise PathConversionError(f"path message does not decode: {n} poses do not fit in {len(buf)} bytes")
     xy = np.empty((n, 2))
     quat = np.empty((n, 4))
     stamps_ns = np.empty(n, dtype=np.int64)
