@@ -76,7 +76,7 @@ class SafetyMonitor:
             return None
         dt = (now_ns - last) * 1e-9  # [s]
         if dt < 0.0:
-            return f"control clock went backwards {-dt:.3g} s"
+            return f"control clock went backwards {-dt:.3f} s"
         if dt > self.config.max_tick_gap:
             return f"control paused {dt:.2f} s"
         return None
@@ -133,7 +133,7 @@ class SafetyMonitor:
             return None
         ds = (stamp_ns - last_stamp) * 1e-9  # [s]
         if ds < 0.0:
-            return f"state stamp went backwards {-ds:.3g} s"
+            return f"state stamp went backwards {-ds:.3f} s"
         if ds > self.config.max_tick_gap:
             return f"state stamp jumped {ds:.2f} s"
         step = math.hypot(position[0] - last_pos[0], position[1] - last_pos[1])  # [m]
