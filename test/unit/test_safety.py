@@ -38,7 +38,8 @@ def test_stop_profile_stops_in_v_squared_over_2a_along_the_velocity_and_holds() 
         assert ref.position[2] == 0.5
     rest = stop.sample(10.0)
     np.testing.assert_allclose(rest.position[:2], np.array((1.0, 2.0)) + 2.25 * u, atol=1e-12)
-    assert not rest.velocity.any() and not rest.acceleration.any()
+    assert not rest.velocity.any()
+    assert not rest.acceleration.any()
     # continuous at the end: the profile's last position is the rest pose
     np.testing.assert_allclose(stop.sample(1.5 - 1e-9).position, rest.position, atol=1e-8)
 
@@ -125,7 +126,8 @@ def test_abort_stops_from_the_measured_state_and_holds() -> None:
     assert out.statuses == ["aborted: simulator reset"]
     assert [e.text for e in out.events] == [
         "path aborted: simulator reset; stopping at x 2.650 m, y 0.000 m until a new path comes"]
-    assert tracker.trajectory is None and not tracker.tracking
+    assert tracker.trajectory is None
+    assert not tracker.tracking
     ref = tracker.update(T0 + 900 * MS, np.array((1.6, 0.0, 0.0)), velocity=np.array((2.0, 0.0, 0.0))).reference
     assert ref.position[0] == pytest.approx(0.4 + 3.0 * 0.5 - 0.25)  # type: ignore[union-attr]
     assert tracker.holding.position[0] == pytest.approx(0.4 + 2.25)  # type: ignore[union-attr]
@@ -203,6 +205,9 @@ def test_path_deduplicator_takes_each_message_once() -> None:
     dedup = PathDeduplicator(keep=2)
     a = {"source_timestamp": 100, "publication_sequence_number": 1}
     b = {"source_timestamp": 100, "publication_sequence_number": 2}
-    assert dedup.first(a) and dedup.first(b)
-    assert not dedup.first(dict(a)) and not dedup.first(b)
-    assert dedup.first({"source_timestamp": 0}) and dedup.first(None)  # nothing to know it by: taken
+    assert dedup.first(a)
+    assert dedup.first(b)
+    assert not dedup.first(dict(a))
+    assert not dedup.first(b)
+    assert dedup.first({"source_timestamp": 0})  # nothing to know it by: taken
+    assert dedup.first(None)
