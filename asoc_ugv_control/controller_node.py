@@ -273,27 +273,26 @@ def fill_error(msg: Vector3Stamped, now_ns: int, pose: np.ndarray, ref: Referenc
 class PathDeduplicator:
     """Take each /path message once although two subscriptions (latched, volatile) may both deliver it.
 
-    A message is known by its publisher's source timestamp and publication sequence
-    number (rclpy's MessageInfo): two publishers would have to publish in the same
-    nanosecond with the same sequence number to be confused.
+    A transient-local publisher matches both subscriptions, so each of its messages
+    comes twice, once through each. A message is known by its bytes (length and
+    hash: rclpy's MessageInfo, with the publisher's sequence number, is not passed
+    to raw subscriptions under the events executor); it is a copy when the *other*
+    subscription took the same bytes and that one has not been paired yet. A path
+    re-sent with the same bytes is thus still taken once per sending.
     """
 
-    def __init__(self, keep: int = 64) -> None:
-        self._order: deque[tuple[int, int]] = deque()
-        self._seen: set[tuple[int, int]] = set()
-        self._keep = keep
+    def __init__(self, keep: int = 16) -> None:
+        self._unpaired: tuple[deque[tuple[int, int]], deque[tuple[int, int]]] = (deque(maxlen=keep),
+                                                                                 deque(maxlen=keep))
 
-    def first(self, info: Any) -> bool:
-        """Whether the message of this MessageInfo (a dict, or None) was not taken before."""
-        if not isinstance(info, dict) or not info.get("source_timestamp"):
-            return True  # nothing to know it by: take it
-        key = (int(info["source_timestamp"]), int(info.get("publication_sequence_number") or 0))
-        if key in self._seen:
+    def first(self, source: int, data: bytes) -> bool:
+        """Whether ``data`` that came through subscription ``source`` (0 or 1) is new (not a copy)."""
+        key = (len(data), hash(data))
+        other = self._unpaired[1 - source]
+        if key in other:
+            other.remove(key)
             return False
-        self._seen.add(key)
-        self._order.append(key)
-        if len(self._order) > self._keep:
-            self._seen.discard(self._order.popleft())
+        self._unpaired[source].append(key)
         return True
 
 
@@ -392,10 +391,12 @@ class ControllerNode(Node):
         # (a volatile publisher, incompatible with the first); a latched publisher feeds both,
         # so each message is taken once (PathDeduplicator).
         events = SubscriptionEventCallbacks(incompatible_qos=functools.partial(self._on_incompatible, True))
-        self.create_subscription(Path, interface.PATH, self._on_path_info, latched, raw=True, event_callbacks=events)
+        self.create_subscription(Path, interface.PATH, functools.partial(self._on_path_from, 0), latched, raw=True,
+                                 event_callbacks=events)
         volatile = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
         events = SubscriptionEventCallbacks(incompatible_qos=functools.partial(self._on_incompatible, False))
-        self.create_subscription(Path, interface.PATH, self._on_path_info, volatile, raw=True, event_callbacks=events)
+        self.create_subscription(Path, interface.PATH, functools.partial(self._on_path_from, 1), volatile, raw=True,
+                                 event_callbacks=events)
         self.create_subscription(Odometry, interface.ODOM, self._on_odom, qos)
         self.create_subscription(JointState, interface.JOINT_STATES, self._on_joints, qos)
         self.create_subscription(UInt32, interface.RESETS, self._on_resets, latched)
@@ -423,8 +424,8 @@ class ControllerNode(Node):
         self.get_logger().error(f"a /path publisher offers an incompatible {qos_policy_name_from_kind(kind)} "
                                 "policy: its paths do not arrive (publish reliable)")
 
-    def _on_path_info(self, data: bytes, info: Any) -> None:
-        if self._dedup.first(info):
+    def _on_path_from(self, source: int, data: bytes) -> None:
+        if self._dedup.first(source, data):
             self._on_path(data)
 
     def _on_path(self, data: bytes) -> None:

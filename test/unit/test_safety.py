@@ -202,12 +202,11 @@ def test_malformed_path_bytes_are_a_conversion_error_not_a_crash() -> None:
 
 
 def test_path_deduplicator_takes_each_message_once() -> None:
-    dedup = PathDeduplicator(keep=2)
-    a = {"source_timestamp": 100, "publication_sequence_number": 1}
-    b = {"source_timestamp": 100, "publication_sequence_number": 2}
-    assert dedup.first(a)
-    assert dedup.first(b)
-    assert not dedup.first(dict(a))
-    assert not dedup.first(b)
-    assert dedup.first({"source_timestamp": 0})  # nothing to know it by: taken
-    assert dedup.first(None)
+    dedup = PathDeduplicator()
+    a, b = b"path a", b"path b"
+    assert dedup.first(0, a)  # the latched subscription first
+    assert not dedup.first(1, a)  # its copy through the volatile one
+    assert dedup.first(1, b)  # a volatile publisher: only one copy
+    assert dedup.first(0, a)  # the same bytes sent again: taken again, once
+    assert not dedup.first(1, a)
+    assert dedup.first(1, b)
