@@ -476,7 +476,8 @@ def test_controller_stale_odometry_rejections_and_empty_path(processes: Processe
     joint_pub = obs.node.create_publisher(JointState, "/joint_states", RELIABLE)
     path_pub = obs.node.create_publisher(Path, "/path", LATCHED)
     obs.start()
-    processes.start("controller", node("controller", "odom_timeout:=0.2"))
+    # The test's odometry stands still while the reference moves: no tracking error bound here.
+    processes.start("controller", node("controller", "odom_timeout:=0.2", "max_tracking_error:=0.0"))
     assert wait(lambda: obs.last("/controller/status") == "idle" and odom_pub.get_subscription_count() > 0, START), \
         processes.dump_logs()
     clock = obs.node.get_clock()
@@ -527,13 +528,15 @@ def test_controller_stale_odometry_rejections_and_empty_path(processes: Processe
         assert wait_until(lambda: "zero torque: odometry or joint states" in processes.log("controller"), 10.0), processes.log("controller")[-2000:]
 
         # It comes back, 0.4 m along. The path was aborted when the state went stale (its
-        # reference ran on without the vehicle): the controller holds where the vehicle is
-        # (idle) instead of resuming. An empty path then also holds where it is (idle).
+        # reference ran on without the vehicle): the controller stops where the vehicle is
+        # (at rest: holds it there, aborted) instead of resuming. An empty path then also
+        # holds where it is (idle).
         pose[0] = 0.4
         feeding.set()
         feeder = threading.Thread(target=feed, daemon=True)
         feeder.start()
-        assert wait(lambda: obs.last("/controller/status") == "idle", 10.0), obs.last("/controller/status")
+        assert wait(lambda: obs.last("/controller/status") == "aborted: no valid state while tracking", 10.0), \
+            obs.last("/controller/status")
         assert wait_until(lambda: "path aborted" in processes.log("controller"), 10.0), processes.log("controller")[-2000:]
         path_pub.publish(_path_msg("odom", []))
         assert wait(lambda: obs.last("/controller/status") == "idle", 10.0), obs.last("/controller/status")

@@ -10,6 +10,11 @@ test_reliability_faults.py). For every case we check what the controller says (s
 and log), that it keeps running and commanding finite torques, and, for a rejected
 path, that the path it was tracking goes on.
 
+The vehicle standing still while the reference moves on is what the fail-safe rules
+abort (the tracking error bound, the progress check): this module runs the controller
+with both off (``max_tracking_error:=0``, ``movement_time_allowance:=0``); they are
+tested in test_reliability_failsafe.py.
+
 Sharing the processes keeps the module at a few tens of seconds instead of one
 start-up per case; the module fixture uses the same ``Processes`` class (start in its
 own session, SIGINT -> SIGTERM -> SIGKILL on teardown) as the ``processes`` fixture.
@@ -101,7 +106,8 @@ def system(tmp_path_factory: pytest.TempPathFactory) -> Iterator[System]:
     group = Processes(logs, env)
     probe = Probe("paths_probe")
     try:
-        group.start("controller", [executable("controller"), "--ros-args", "--params-file", str(CONFIG)])
+        group.start("controller", [executable("controller"), "--ros-args", "--params-file", str(CONFIG),
+                                   "-p", "max_tracking_error:=0.0", "-p", "movement_time_allowance:=0.0"])
         status = probe.record(String, "/controller/status", LATCHED, keep=lambda m: m.data)
         commands = probe.record(Float64MultiArray, "/wheel_torque_controller/commands", keep=lambda m: list(m.data))
         reference = probe.record(Odometry, "/controller/reference", keep=_ref)
@@ -263,7 +269,8 @@ def test_repeated_consecutive_poses_are_dropped(system: System) -> None:
     assert system.wait_log_count("tracking ", tracking + 1)
     line = [ln for ln in system.log().splitlines() if "]: tracking " in ln][-1]
     assert "tracking 3 poses" in line, line  # the 7 poses have 3 distinct consecutive ones
-    assert system.wait_status(t, lambda st: st == "complete", timeout=20.0)
+    # The reference ends at c (the standing vehicle is not there, so the path does not complete).
+    assert wait(lambda: abs(system.reference.last()[0] - c[0]) < 1e-9 and system.reference.last()[3] == 0.0, 20.0)
     _keeps_commanding(system)
 
 
@@ -292,17 +299,17 @@ def test_stamps_going_backwards_or_repeating_fall_back_to_nominal_speed_with_a_w
 
 
 def test_path_far_away_is_led_to_from_the_current_pose_with_bounded_torque(system: System) -> None:
-    """A path 1e6 m away in X and Y: the controller prepends the current pose and leads there.
+    """A path 5e4 m away in X and Y (within max_coordinate): the controller prepends the current pose.
 
-    The reference must start where the vehicle is (no jump of 1.4e6 m into the feedback),
-    head towards (+1e6, +1e6), and the torques of the first 0.5 s stay those of the start
+    The reference must start where the vehicle is (no jump of 7e4 m into the feedback),
+    head towards (+5e4, +5e4), and the torques of the first 0.5 s stay those of the start
     ramp: max_accel 1 m/s^2 on M = 1.98 + 4 * 7.56 = 32.2 kg is 32 N, ~4 N per wheel,
     r F = 0.32 N m per wheel, plus the casters' part and a feedback on errors of
     millimetres. 20 N m (1/5 of the simulator's limit) is a generous bound.
     """
     system.settle()
     p = system.pose()
-    far = [(p[0] + 1e6, p[1] + 1e6, 0.0), (p[0] + 1e6 + 1.0, p[1] + 1e6, 0.0)]
+    far = [(p[0] + 5e4, p[1] + 5e4, 0.0), (p[0] + 5e4 + 1.0, p[1] + 5e4, 0.0)]
     t = system.send(make_path(far))
     assert system.wait_status(t, lambda st: st == "tracking"), system.log()[-1500:]
     assert wait(lambda: "prepending the current pose" in system.log(), 10.0), system.log()[-2000:]
@@ -311,7 +318,7 @@ def test_path_far_away_is_led_to_from_the_current_pose_with_bounded_torque(syste
     assert np.linalg.norm(refs[0, :2] - p[:2]) < 0.05, (refs[0], p)  # starts at the vehicle
     assert np.all(np.abs(np.diff(refs[:, 0])) < 0.05)  # moves smoothly (200 Hz, <= 1 m/s)
     heading = math.atan2(refs[-1, 1] - p[1], refs[-1, 0] - p[0])
-    assert heading == pytest.approx(math.pi / 4, abs=1e-3)  # towards (+1e6, +1e6)
+    assert heading == pytest.approx(math.pi / 4, abs=1e-3)  # towards (+5e4, +5e4)
     print(f"far path: peak |tau| over the first 0.5 s {np.abs(cmds).max():.3f} N m")
     assert np.abs(cmds).max() < 20.0
     assert np.abs(cmds).max() > 0.0
@@ -401,3 +408,75 @@ def test_new_path_every_control_tick(system: System) -> None:
     assert np.isfinite(cmds).all() and np.abs(cmds).max() < 20.0
     _keeps_commanding(system)
     assert "Traceback" not in system.log()
+
+
+# -- fail-safe: absurd, malformed, volatile, a second publisher -----------------------------------
+
+
+@pytest.mark.parametrize(("case", "why"), [
+    ("huge", "beyond max_coordinate 100000 m"),
+    ("long", "> max_path_duration 86400 s"),
+])
+def test_absurd_path_is_rejected(system: System, case: str, why: str) -> None:
+    _start_tracking(system)
+    p = system.pose()
+    if case == "huge":
+        msg = make_path([tuple(p), (1e308, p[1], 0.0)])
+    else:
+        msg = make_path([tuple(p), (p[0] + 1.0, p[1], 0.0)], stamps_s=[0.0, 2.0 * 86400.0])
+    t = system.send(msg)
+    status = system.wait_status(t, lambda st: st.startswith("rejected"))
+    print(f"absurd path ({case}): {status!r}")
+    assert status is not None and why in status, (status, system.log()[-1500:])
+    _keeps_commanding(system)
+
+
+def test_malformed_path_bytes_are_rejected_in_timer_mode(system: System) -> None:
+    _start_tracking(system)
+    raw = system.probe.publisher(PathMsg, "/path", LATCHED)
+    assert system.probe.wait_for_subscribers(raw, 2)
+    t = time.monotonic()
+    raw.publish(b"\x00\x01\x00\x00garbage")
+    status = system.wait_status(t, lambda st: st.startswith("rejected"))
+    assert status is not None and "does not decode" in status, status
+    _keeps_commanding(system)
+    system.probe.node.destroy_publisher(raw)
+
+
+def test_volatile_path_publisher_is_taken(system: System) -> None:
+    from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: PLC0415
+
+    system.settle()
+    volatile = system.probe.publisher(PathMsg, "/path", QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
+    assert system.probe.wait_for_subscribers(volatile, 1)
+    time.sleep(0.5)
+    received = system.log().count("path received")
+    t = time.monotonic()
+    volatile.publish(make_path(_line_from(system.pose(), 1.0, 2)))
+    assert system.wait_status(t, lambda st: st == "tracking"), system.log()[-1500:]
+    assert system.wait_log_count("path received", received + 1)
+    # a latched publisher reaches both subscriptions: still taken once
+    time.sleep(0.5)
+    received = system.log().count("path received")
+    system.send(make_path(_line_from(system.pose(), 1.0, 2)))
+    assert system.wait_log_count("path received", received + 1)
+    time.sleep(1.0)
+    assert system.log().count("path received") == received + 1
+    assert "incompatible" not in system.log()
+    system.probe.node.destroy_publisher(volatile)
+
+
+def test_second_odometry_publisher_is_named_once(system: System) -> None:
+    from rclpy.node import Node  # noqa: PLC0415
+
+    other = Node("second_odometry", context=system.probe.context)
+    try:
+        other.create_publisher(Odometry, "/odom", 10)
+        assert system.wait_log_count("publishers on /odom", 1, timeout=15.0), system.log()[-1500:]
+        line = [ln for ln in system.log().splitlines() if "publishers on /odom" in ln][-1]
+        print(f"second /odom publisher: {line}")
+        assert "/second_odometry" in line and "/paths_probe" in line, line
+        time.sleep(2.5)  # two more diagnostics periods: said once
+        assert system.log().count("publishers on /odom") == 1
+    finally:
+        other.destroy_node()
