@@ -36,17 +36,28 @@ Paths
     the build began). A path superseded by a newer one before it is built is
     dropped. In lock-step the build is done at the tick (the simulation waits for
     it), so that a run is reproducible. At the
-    end the controller holds the last pose, publishes ``complete`` and logs
-    ``path complete``. An empty path stops the vehicle: it holds the pose it is at
-    (status ``idle``). A path in another frame than ``odom_frame``, or with a
-    pose that cannot be converted (non-finite, zero-norm quaternion), is rejected
-    (status ``rejected: <why>``, error log) and the current path, if any, goes on.
+    end (the reference ended and the vehicle within ``xy_goal_tolerance`` /
+    ``yaw_goal_tolerance``) the controller holds the last pose, publishes
+    ``complete`` and logs ``path complete``. An empty path stops the vehicle with
+    the active stop (:class:`~asoc_ugv_control.stop.StopProfile`, status ``idle``).
+    A path in another frame than ``odom_frame``, with a pose that cannot be
+    converted (non-finite, zero-norm quaternion), beyond ``max_coordinate`` or
+    ``max_path_duration``, or a message that does not decode, is rejected (status
+    ``rejected: <why>``, error log) and the current path, if any, goes on.
+    ``/path`` is taken from transient-local and volatile publishers alike (two
+    subscriptions, copies paired by :class:`PathDeduplicator`).
 
 Safety
     Odometry or joint states older than ``odom_timeout`` (or none yet, or with a
     non-finite value: the warning names the field or joint) mean zero torque, a
     throttled warning and status ``stale_odometry``, and abort a path being tracked;
-    on shutdown a zero-torque command is sent. ``torque_limit`` 0 means no limit
+    on shutdown a zero-torque command is sent. Each tick feeds the
+    :class:`~asoc_ugv_control.safety.SafetyMonitor` (control time, state stamp,
+    pose, speed, the ``simulator/resets`` count); a pause, a jump, a reset, a
+    tracking error beyond ``max_tracking_error``, no progress or a non-finite
+    torque aborts into the active stop (status ``aborted: <why>``). A second
+    publisher of ``odom``, ``joint_states`` or ``path`` is named once in a warning
+    (:class:`PublisherWatch`, on the diagnostics timer). ``torque_limit`` 0 means no limit
     (the laws get ``math.inf``).
 
 Time
