@@ -18,9 +18,9 @@ import numpy as np
 from conftest import CONFIG, Processes, executable
 from nav_msgs.msg import Odometry
 from nav_msgs.msg import Path as PathMsg
+from reliability_common import LATCHED, FakeVehicle, Probe, make_path, wait
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
-from reliability_common import LATCHED, FakeVehicle, Probe, make_path, wait
 
 MAX_DECEL = 2.0  # [m/s^2] the controller's default max_decel
 
