@@ -57,8 +57,8 @@ Safety
     tracking error beyond ``max_tracking_error``, no progress or a non-finite
     torque aborts into the active stop (status ``aborted: <why>``). A second
     publisher of ``odom``, ``joint_states`` or ``path`` is named once in a warning
-    (:class:`PublisherWatch`, on the diagnostics timer). ``torque_limit`` 0 means no limit
-    (the laws get ``math.inf``).
+    (:class:`PublisherWatch`, on the diagnostics timer). ``torque_limit`` ``.inf`` (the
+    default) means no limit, as everywhere in the package.
 
 Time
     With ``lockstep:=false`` the law runs on a timer at ``control_rate`` (the node
@@ -129,8 +129,8 @@ class ControllerConfig:
     kinematic_kp: float = param(3.0, "kinematic: position gain K", unit="1/s", lo=0.0, hi=1e6)
     wheel_gain: float = param(2.0, "kinematic: wheel velocity servo gain K_w", unit="N m s/rad", gt=0.0, hi=1e6)
     kinematic_feedforward: bool = param(False, "kinematic: add the model's torque for the reference acceleration")
-    # 0 = none here only (parameters must be finite): the laws take math.inf, see law_torque_limit
-    torque_limit: float = param(0.0, "per-wheel torque limit (0: none)", unit="N m", lo=0.0, hi=1e6)
+    torque_limit: float = param(math.inf, "per-wheel torque limit of the law (.inf: none, as in the simulator)",
+                                unit="N m", gt=0.0, allow_inf=True)
     nominal_speed: float = param(1.0, "speed of untimed paths", unit="m/s", gt=0.0, hi=100.0)
     nominal_yaw_rate: float = param(1.0, "largest yaw rate of untimed paths", unit="rad/s", gt=0.0, hi=100.0)
     corner: str = param("blend", "corners: blend (continuous velocity) or impulse (velocity jumps, as given)",
@@ -150,10 +150,9 @@ class ControllerConfig:
         1000, "samples each publisher keeps for a slow reader (reliable, keep-last): a reader (a recorder) may "
         "fall this many commands behind before it loses one", lo=10, hi=100_000)
     diagnostics_period: float = param(1.0, "period of /diagnostics", unit="s", lo=0.1, hi=3600.0)
-    # Fail-safe (asoc_ugv_control.safety, .stop; docs/ros_interface.md). 0 = none for the bounds below
-    # that allow none (parameters must be finite): the tracker and monitor take math.inf.
-    max_tracking_error: float = param(1.0, "abort a path whose position error exceeds this (0: no bound)",
-                                      unit="m", lo=0.0, hi=1e6)
+    # Fail-safe (asoc_ugv_control.safety, .stop; docs/ros_interface.md). ".inf" is "none", as for every limit.
+    max_tracking_error: float = param(1.0, "abort a path whose position error exceeds this (.inf: no bound)",
+                                      unit="m", gt=0.0, allow_inf=True)
     max_tick_gap: float = param(0.25, "abort on a control tick or state stamp this much later than the last "
                                 "(or earlier)", unit="s", gt=0.0, hi=3600.0)
     pose_jump_margin: float = param(0.1, "abort on a position step beyond speed * interval + this", unit="m",
@@ -165,8 +164,8 @@ class ControllerConfig:
     yaw_goal_tolerance: float = param(0.1, "... and within this heading", unit="rad", gt=0.0, hi=math.pi)
     required_movement_radius: float = param(0.5, "progress check: the vehicle must move this far ...", unit="m",
                                             gt=0.0, hi=1e6)
-    movement_time_allowance: float = param(10.0, "... within this time while it should move (0: no check)",
-                                           unit="s", lo=0.0, hi=1e6)
+    movement_time_allowance: float = param(10.0, "... within this time while it should move (.inf: no check)",
+                                           unit="s", gt=0.0, allow_inf=True)
     max_coordinate: float = param(1e5, "reject a path with a coordinate beyond this", unit="m", gt=0.0, hi=1e12)
     max_path_duration: float = param(86_400.0, "reject a path lasting longer than this", unit="s", gt=0.0,
                                      hi=1e9)
@@ -180,11 +179,6 @@ class ControllerConfig:
         """Control period [s]."""
         return 1.0 / self.control_rate
 
-    @property
-    def law_torque_limit(self) -> float:
-        """Per-wheel torque limit [N m] as the laws take it: ``math.inf`` for the parameter's 0 (none)."""
-        return self.torque_limit if self.torque_limit > 0.0 else math.inf
-
     def tracker_config(self) -> TrackerConfig:
         """Return the path tracker's share of the parameters."""
         compensate = self.hold_compensation and self.controller_type == "inverse_dynamics"
@@ -195,30 +189,25 @@ class ControllerConfig:
             start_yaw_tolerance=self.start_yaw_tolerance, sample_hold=self.period if compensate else 0.0,
             max_decel=self.max_decel, max_yaw_decel=self.max_yaw_decel, xy_goal_tolerance=self.xy_goal_tolerance,
             yaw_goal_tolerance=self.yaw_goal_tolerance, required_movement_radius=self.required_movement_radius,
-            movement_time_allowance=_none_is_inf(self.movement_time_allowance),
+            movement_time_allowance=self.movement_time_allowance,
             max_coordinate=self.max_coordinate, max_path_duration=self.max_path_duration,
         )
 
     def safety_config(self) -> SafetyConfig:
         """Return the safety monitor's share of the parameters."""
         return SafetyConfig(max_tick_gap=self.max_tick_gap, pose_jump_margin=self.pose_jump_margin,
-                            max_tracking_error=_none_is_inf(self.max_tracking_error))
-
-
-def _none_is_inf(value: float) -> float:
-    """Return a bound whose parameter 0 means none as the ROS-free code takes it (``math.inf``)."""
-    return value if value > 0.0 else math.inf
+                            max_tracking_error=self.max_tracking_error)
 
 
 def make_law(model: AsocModel, cfg: ControllerConfig) -> InverseDynamicsController | KinematicController:
     """Build the control law the parameters ask for, on ``model``."""
     if cfg.controller_type == "inverse_dynamics":
         return InverseDynamicsController(
-            model, kp=cfg.kp, kd=cfg.kd, torque_limit=cfg.law_torque_limit,
+            model, kp=cfg.kp, kd=cfg.kd, torque_limit=cfg.torque_limit,
             hold_period=cfg.period if cfg.hold_compensation else None,
         )
     return KinematicController(
-        model, kp=cfg.kinematic_kp, wheel_gain=cfg.wheel_gain, torque_limit=cfg.law_torque_limit,
+        model, kp=cfg.kinematic_kp, wheel_gain=cfg.wheel_gain, torque_limit=cfg.torque_limit,
         feedforward=cfg.kinematic_feedforward,
     )
 

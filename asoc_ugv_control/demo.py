@@ -15,6 +15,7 @@ Exit codes: 0 success; 1 a process died or the run timed out; 2 bad options.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import shutil
 import signal
@@ -49,6 +50,11 @@ def _default_config() -> Path:
         return here
 
 
+def _ros_float(value: float) -> str:
+    """A float as a ROS parameter override reads it (YAML): ``.inf`` for infinity."""
+    return ".inf" if value == math.inf else repr(float(value))
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="run_demo", description=__doc__.split("\n\n")[1].replace("\n", " "))
     p.add_argument("--controller", choices=(*CONTROLLERS, "both"), default="inverse_dynamics")
@@ -59,8 +65,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--corner", choices=("blend", "impulse"), default="blend", help="corner handling of the controller")
     p.add_argument("--max-accel", type=float, default=3.0, help="blend: acceleration of corner ramps [m/s^2]")
     p.add_argument("--heading", type=float, default=0.0, help="vehicle heading along the path [rad]")
-    p.add_argument("--torque-limit", type=float, default=0.0,
-                   help="controller's per-wheel torque limit [N m] (0: none; the simulator clamps at its own limit)")
+    p.add_argument("--torque-limit", type=float, default=math.inf,
+                   help="controller's per-wheel torque limit [N m] (default inf: none; the simulator clamps at its "
+                   "motor limits)")
     p.add_argument("--model", choices=("exact", "paper"), default="exact", help="model of plant and controller")
     p.add_argument("--time-mode", choices=("lockstep", "wall"), default="lockstep", help="simulator time mode")
     p.add_argument("--params", type=Path, default=None, help="ROS 2 params YAML (default: config/asoc_ugv.yaml)")
@@ -178,7 +185,7 @@ def _run_one(args: argparse.Namespace, controller: str, run_dir: Path, params: P
         "-p",
         f"controller:max_accel:={args.max_accel}",
         "-p",
-        f"controller:torque_limit:={args.torque_limit}",
+        f"controller:torque_limit:={_ros_float(args.torque_limit)}",
     ]
     # What the analysis needs to know and cannot see in the messages goes into the bag's metadata.
     meta = {
@@ -190,7 +197,7 @@ def _run_one(args: argparse.Namespace, controller: str, run_dir: Path, params: P
         "corner": args.corner,
         "time_mode": args.time_mode,
     }
-    if args.torque_limit > 0:
+    if math.isfinite(args.torque_limit):
         meta["torque_limit"] = args.torque_limit
     meta.update(_vehicle_meta(params))
     rec_argv = [_bin("recorder"), "--output", str(bag)]
@@ -277,8 +284,8 @@ def main(argv: list[str] | None = None) -> int:
     if not params.exists():
         print(f"run_demo: params file {params} does not exist", file=sys.stderr)
         return 2
-    if not args.torque_limit >= 0:
-        print("run_demo: --torque-limit must be >= 0 [N m]", file=sys.stderr)
+    if not args.torque_limit > 0:
+        print("run_demo: --torque-limit must be > 0 [N m] (inf: none)", file=sys.stderr)
         return 2
     if not args.speed > 0:
         print("run_demo: --speed must be > 0 [m/s]", file=sys.stderr)

@@ -484,7 +484,7 @@ def test_controller_stale_odometry_rejections_and_empty_path(processes: Processe
     path_pub = obs.node.create_publisher(Path, "/path", LATCHED)
     obs.start()
     # The test's odometry stands still while the reference moves: no tracking error bound here.
-    processes.start("controller", node("controller", "odom_timeout:=0.2", "max_tracking_error:=0.0"))
+    processes.start("controller", node("controller", "odom_timeout:=0.2", "max_tracking_error:=.inf"))
     assert wait(lambda: obs.last("/controller/status") == "idle" and odom_pub.get_subscription_count() > 0, START), \
         processes.dump_logs()
     clock = obs.node.get_clock()

@@ -12,7 +12,7 @@ path, that the path it was tracking goes on.
 
 The vehicle standing still while the reference moves on is what the fail-safe rules
 abort (the tracking error bound, the progress check): this module runs the controller
-with both off (``max_tracking_error:=0``, ``movement_time_allowance:=0``); they are
+with both off (``max_tracking_error:=.inf``, ``movement_time_allowance:=.inf``); they are
 tested in test_reliability_failsafe.py.
 
 Sharing the processes keeps the module at a few tens of seconds instead of one
@@ -108,7 +108,7 @@ def system(tmp_path_factory: pytest.TempPathFactory) -> Iterator[System]:
     probe = Probe("paths_probe")
     try:
         group.start("controller", [executable("controller"), "--ros-args", "--params-file", str(CONFIG),
-                                   "-p", "max_tracking_error:=0.0", "-p", "movement_time_allowance:=0.0"])
+                                   "-p", "max_tracking_error:=.inf", "-p", "movement_time_allowance:=.inf"])
         status = probe.record(String, "/controller/status", LATCHED, keep=lambda m: m.data)
         commands = probe.record(Float64MultiArray, "/wheel_torque_controller/commands", keep=lambda m: list(m.data))
         reference = probe.record(Odometry, "/controller/reference", keep=_ref)
