@@ -38,13 +38,15 @@ Quintic pieces (:class:`Quintic`, :func:`shortest_quintic`)
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-__all__ = ["Quintic", "SplineBody", "is_sampled_curve", "shortest_quintic"]
+__all__ = ["Quintic", "SplineBody", "is_sampled_curve", "shortest_join", "shortest_quintic"]
 
 MAX_TURN = math.radians(20.0)  # [rad] a larger turn of the direction of travel at a pose is a corner
+_MIN_CURVE = 3  # poses: fewer are a polyline (a line or nothing)
 MAX_RATIO = 0.5  # [-] a larger velocity change (relative to the faster neighbour) is a corner
 _TAU = np.linspace(0.0, 1.0, 65)  # normalised time at which the peaks of a quintic are sampled
 _GROWTH = 1.04  # [-] ratio between consecutive durations tried by shortest_quintic
@@ -76,7 +78,7 @@ def is_sampled_curve(poses: np.ndarray, times: np.ndarray, max_accel: float, max
 
     See the module docstring for the rule; yaw must be unwrapped.
     """
-    if poses.shape[0] < 3:
+    if poses.shape[0] < _MIN_CURVE:
         return False
     return not bool(_corners(poses, times, max_accel, max_yaw_accel).any())
 
@@ -93,7 +95,8 @@ def _horner(c: np.ndarray, dx: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.n
 class SplineBody:
     """Cubic spline through poses (K, 3) at path times (K,) [s] from 0; evaluated on ``[0, length]``.
 
-    Outside ``[0, length]`` it is extrapolated (the caller never asks there).
+    Before path time 0 it is the first pose at rest, after ``length`` the last pose at rest
+    (a trajectory leads in and out with :class:`Quintic` pieces where the curve moves there).
     """
 
     def __init__(self, times: np.ndarray, poses: np.ndarray) -> None:
@@ -107,11 +110,19 @@ class SplineBody:
     def many(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(position, velocity, acceleration), each (T, 3), at path times ``s`` (T,) [s]."""
         i = np.clip(np.searchsorted(self._x, s, side="right") - 1, 0, self._x.shape[0] - 2)
-        return _horner(self._c[:, i, :], s - self._x[i])
+        pos, vel, acc = _horner(self._c[:, i, :], s - self._x[i])
+        before, after = s < 0.0, s > self.length
+        pos[before] = self.knots[0]
+        pos[after] = self.knots[-1]
+        vel[before | after] = 0.0
+        acc[before | after] = 0.0
+        return pos, vel, acc
 
     def scalar(self, s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(position, velocity, acceleration), each (3,), at path time ``s`` [s]."""
-        i = min(max(int(np.searchsorted(self._x, s, side="right")) - 1, 0), self._x.shape[0] - 2)
+        if s < 0.0 or s > self.length:
+            return self.knots[0 if s < 0.0 else -1].copy(), np.zeros(3), np.zeros(3)
+        i = min(int(np.searchsorted(self._x, s, side="right")) - 1, self._x.shape[0] - 2)
         c = self._c[:, i, :]
         d = s - self._x[i]
         pos = ((c[0] * d + c[1]) * d + c[2]) * d + c[3]
@@ -188,27 +199,59 @@ def _within(vel: np.ndarray, acc: np.ndarray, limits: tuple[float, float, float,
     )
 
 
+def _durations(t_min: float) -> np.ndarray:
+    n = math.ceil(math.log(_T_MAX / _T_MIN) / math.log(_GROWTH)) + 1
+    grid = _T_MIN * _GROWTH ** np.arange(n)
+    if t_min <= 0.0:
+        return grid
+    return np.concatenate(([t_min], grid[grid > t_min]))
+
+
+def shortest_join(
+    start: tuple[np.ndarray, ...],
+    target: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]],
+    limits: tuple[float, float, float, float],
+    t_min: float = 0.0,
+) -> tuple[float, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Find the shortest quintic from ``start`` at time 0 to a moving ``target`` within ``limits``.
+
+    ``target(T)`` gives the states (D, 3) each to be reached at the times ``T``
+    (D,) [s]; ``limits`` is ``(max_speed [m/s], max_accel [m/s^2],
+    max_yaw_rate [rad/s], max_yaw_accel [rad/s^2])``, checked at 65 instants of
+    each candidate. The candidates are ``t_min`` and then durations growing
+    geometrically (4 % apart) from 1 ms to 10^4 s. If none keeps the speed
+    limits (a boundary velocity above them), the first that keeps the
+    acceleration limits is taken; if none does, the longest.
+
+    Returns
+    -------
+    duration : float
+        [s] of the quintic.
+    end : (p, v, a)
+        The target state it reaches, each (3,).
+    """
+    durations = _durations(t_min)
+    ends = target(durations)
+    c = _coefficients(start, ends, durations)
+    _, vel, acc = _eval(c, _TAU[None, :] * durations[:, None])
+    ok = _within(vel, acc, limits)
+    if not ok.any():
+        ok = _within(vel, acc, (math.inf, limits[1], math.inf, limits[3]))
+    i = int(np.argmax(ok)) if ok.any() else durations.shape[0] - 1
+    return float(durations[i]), (ends[0][i], ends[1][i], ends[2][i])
+
+
 def shortest_quintic(
     start: tuple[np.ndarray, ...],
     end: tuple[np.ndarray, ...],
     limits: tuple[float, float, float, float],
 ) -> float:
-    """The shortest duration [s] of a quintic from ``start`` to ``end`` within ``limits``.
+    """Find the shortest duration [s] of a quintic from ``start`` to the fixed state ``end`` within ``limits``.
 
-    ``limits`` is ``(max_speed [m/s], max_accel [m/s^2], max_yaw_rate [rad/s],
-    max_yaw_accel [rad/s^2])``, checked at 65 instants of each candidate; the
-    candidates grow geometrically (4 % apart) from 1 ms. If no candidate up to
-    10^4 s keeps the speed limits (a boundary velocity above them), the
-    shortest one that keeps the acceleration limits is returned.
+    See :func:`shortest_join`.
     """
-    n = int(math.ceil(math.log(_T_MAX / _T_MIN) / math.log(_GROWTH))) + 1
-    durations = _T_MIN * _GROWTH ** np.arange(n)
-    c = _coefficients(start, end, durations)
-    u = _TAU[None, :] * durations[:, None]
-    _, vel, acc = _eval(c, u)
-    ok = _within(vel, acc, limits)
-    if not ok.any():
-        ok = _within(vel, acc, (math.inf, limits[1], math.inf, limits[3]))
-    if not ok.any():
-        return float(durations[-1])
-    return float(durations[int(np.argmax(ok))])
+    def fixed(durations: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        shape = (durations.shape[0], 3)
+        return tuple(np.broadcast_to(np.asarray(x, dtype=float), shape) for x in end)  # type: ignore[return-value]
+
+    return shortest_join(start, fixed, limits)[0]

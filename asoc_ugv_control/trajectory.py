@@ -2,32 +2,86 @@
 
 A path is a sequence of poses ``(x [m], y [m], yaw [rad])`` with optional
 stamps. :class:`Trajectory` turns it into a reference ``X_d(t)``,
-``Xdot_d(t)``, ``Xddot_d(t)`` for the controllers of eqs. (32)-(34).
+``Xdot_d(t)``, ``Xddot_d(t)`` for the controllers of eqs. (32)-(34); ``t``
+[s] is the trajectory time (0: the moment the path is taken).
 
-Timing
-    If the stamps are given and strictly increasing, they are the timing:
-    pose ``k`` is due ``stamps[k] - stamps[0]`` seconds after the first
-    (shifted by the start ramp in ``"blend"`` mode, see below). Otherwise
-    (no stamps, all zero as many tools publish them, or any repeated or
-    decreasing stamp) the poses are timed at ``nominal_speed`` [m/s]: each
+Untimed paths
+    No stamps, all zero as many tools publish them, or any repeated or
+    decreasing stamp: the poses are timed at ``nominal_speed`` [m/s]: each
     segment lasts ``max(length / nominal_speed, |yaw change| /
     nominal_yaw_rate)``, so a pure turn on the spot is timed by
     ``nominal_yaw_rate`` [rad/s] and no segment turns faster than that.
     Between poses, ``(x, y, yaw)`` move along straight lines at constant
     rates; yaw comes from each pose, unwrapped (``np.unwrap``), so that a path
     crossing +-pi turns the short way and the reference never jumps.
-    Before the start the reference is the first pose at rest; after
-    :attr:`Trajectory.duration`, the last pose at rest.
 
-Corners (velocity discontinuities), two modes
+Timed paths: the stamps are arrival times
+    Strictly increasing stamps are the times the poses are due: pose ``k`` is
+    due at ``first_due + stamps[k] - stamps[0]`` (``first_due`` [s], the
+    trajectory time of the first pose, 0 by default; the controller derives it
+    from absolute or relative stamps, :func:`asoc_ugv_control.timing.due_times`).
+    The vehicle starts at rest, so where the path demands motion at its first
+    pose (``"blend"`` mode):
+
+    * if there is time before ``first_due``, a *lead-in* (a quintic in time,
+      :class:`~asoc_ugv_control.spline_path.Quintic`, the shortest within the
+      limits, see below) leaves the first pose at rest and comes back to it at
+      ``first_due`` with the path's velocity and acceleration there (it backs
+      up by at least ``v^2 / (2 max_accel)``); every pose is then reached at
+      its stamp exactly;
+    * otherwise the path is *late*: the reference leaves the first pose at
+      rest along the path with a smooth progress-rate ramp (``dsigma/dt = 3u^2
+      - 2u^3``, ``u = t / T_r``, ``T_r = 1.5 max(|v_0| / max_accel, |w_0| /
+      max_yaw_accel)``: the ramp adds up to ``max_accel`` to the path's own
+      acceleration), and the whole path is shifted late by the lateness
+      :attr:`Trajectory.lateness` ``= T_r / 2 - first_due`` (poses due during
+      the ramp lag by up to ``T_r / 2`` more). If ``first_due > T_r / 2`` the
+      ramp starts at ``first_due - T_r / 2`` and nothing after it is late.
+
+    After the last pose, a path still moving there is brought to rest by a
+    quintic *lead-out* back to the last pose (it overshoots by at least ``v^2
+    / (2 max_accel)``); the last pose is then held. Every stamp is honoured.
+
+Sampled curves and corners (``"blend"``)
+    :func:`~asoc_ugv_control.spline_path.is_sampled_curve` tells a smooth
+    curve sampled densely (a planner's output) from a polyline whose corners
+    are meant. A sampled curve is interpolated by a cubic spline in x, y and
+    unwrapped yaw (continuous acceleration, it passes every pose at its
+    stamp); a polyline is kept as straight segments with parabolic blends at
+    the corners (below).
+
+Preemption: a moving start
+    ``start_velocity`` (the vehicle's velocity when the path is taken) makes the
+    reference start at the first pose *with that velocity*: a quintic lead-in
+    from ``(first pose, start_velocity, 0)`` at ``t = 0`` joins the path at the
+    earliest trajectory time (not before ``first_due``) at which it keeps the
+    limits, on schedule (the path before the join is skipped); untimed paths
+    are then run without their start ramp. Across a right-angle switch at speed
+    ``v`` the lead-in leaves the new path's line by at least ``v^2 / (2
+    max_accel)`` (the distance needed to stop the old velocity); the quintic
+    takes about 1.5 times that.
+
+Limits
+    Lead-ins, lead-outs, ramps and blends keep ``max_accel`` [m/s^2],
+    ``max_yaw_accel`` [rad/s^2], ``max_speed`` [m/s] and ``max_yaw_rate``
+    [rad/s]. ``time_scale`` ``f >= 1`` slows the whole trajectory uniformly:
+    the path's durations are multiplied by ``f`` (stamps: from the first, which
+    stays due at ``first_due``) and the limits used for its lead-ins, ramps and
+    blends divided by ``f`` (rates) and ``f^2`` (accelerations), so that every
+    speed scales by ``1 / f`` and every acceleration by ``1 / f^2``.
+    :func:`asoc_ugv_control.timing.plan` chooses ``f`` from the limits.
+
+Corners (velocity discontinuities of a polyline), two modes
     ``"impulse"``: corners as given. The velocity is piecewise constant and
     jumps exactly at the pose's time (:meth:`Trajectory.sample` is
     right-continuous: at a corner's time it returns the outgoing velocity).
     The feed-forward acceleration is zero everywhere: the impulse the jump
     would take is *not* represented, a controller meets it as a velocity
     error. The reference leaves the first pose already at the first
-    segment's velocity at ``t = 0`` and stops dead at the last pose. This is
-    the paper's step trajectory.
+    segment's velocity (at ``first_due``, holding the first pose before; a
+    late path is shifted by the lateness ``-first_due``) and stops dead at the
+    last pose. No lead-in, lead-out or spline: this is the paper's step
+    trajectory.
 
     ``"blend"``: continuous velocity, bounded acceleration.
 
@@ -37,21 +91,19 @@ Corners (velocity discontinuities), two modes
       parabolic blend; the path cuts the corner by ``|dV_xy| T_k / 8``). A
       ramp may take at most half of each neighbouring segment, so that ramps
       never overlap; where segments are too short ``T_k`` is shortened and
-      the acceleration exceeds ``max_accel``. On a finely sampled smooth curve
-      that happens only where the curve's own centripetal acceleration
-      ``v^2 / R`` exceeds ``max_accel``.
-    * The start and the stop are a time scaling ``sigma(t)`` of that
-      trajectory: the progress rate ``dsigma/dt`` ramps linearly from 0 to 1
+      the acceleration exceeds ``max_accel``.
+    * Untimed paths: the start and the stop are a time scaling ``sigma(t)`` of
+      that trajectory: the progress rate ``dsigma/dt`` ramps linearly from 0 to 1
       over ``T_r = max(v_max / max_accel, w_max / max_yaw_accel)`` (``v_max``,
       ``w_max``: the fastest segment), cruises at 1, and ramps down to 0 over
       ``T_r`` at the end (a path too short to reach full rate is run with a
       triangular rate profile, slower throughout). The reference follows the
       path exactly during the ramps, at rest at ``t = 0``, and reaches each
-      timed pose :attr:`Trajectory.time_offset` ``= T_r / 2`` later than its
-      stamp (``t = stamps[k] - stamps[0] + T_r / 2``, full-rate case).
+      pose :attr:`Trajectory.time_offset` ``= T_r / 2`` later than its
+      nominal time (full-rate case).
 
     :attr:`Trajectory.peak_acceleration` reports the largest linear
-    acceleration of a corner ramp or of the start/stop ramp.
+    acceleration of the path (corner ramps, spline, untimed start/stop ramp).
 
 Degenerate input
     No poses, a wrong shape, or a non-finite value anywhere (poses or stamps)
@@ -75,11 +127,17 @@ from typing import Literal
 
 import numpy as np
 
+from .path_pieces import Polyline, RateProfile, TimedMap
+from .spline_path import Quintic, SplineBody, is_sampled_curve, shortest_join, shortest_quintic
+
 __all__ = ["CornerMode", "Reference", "Trajectory", "TrajectoryError"]
 
 CornerMode = Literal["blend", "impulse"]
 _CORNERS = ("blend", "impulse")
 _REPEAT_TOL = 1e-9  # [m] and [rad]: consecutive poses closer than this in x, y and yaw repeat
+_REST = 1e-9  # [m/s], [rad/s], [m/s^2]: a boundary velocity or acceleration below this is rest
+_RAMP_FACTOR = 1.5  # [-] peak of d2sigma/dt2 of the smooth ramp, times T_r / (peak rate)
+Limits4 = tuple[float, float, float, float]  # max_speed, max_accel, max_yaw_rate, max_yaw_accel
 
 
 class TrajectoryError(ValueError):
@@ -105,11 +163,11 @@ class Reference:
     acceleration: np.ndarray
 
 
-def _positive(name: str, value: float, unit: str) -> float:
+def _positive(name: str, value: float, unit: str, *, allow_inf: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
         raise TrajectoryError(f"{name} [{unit}] must be a number, got {value!r}")
     value = float(value)
-    if not (math.isfinite(value) and value > 0.0):
+    if not ((math.isfinite(value) or (allow_inf and value == math.inf)) and value > 0.0):
         raise TrajectoryError(f"{name} [{unit}] must be finite and > 0, got {value!r}")
     return value
 
@@ -121,112 +179,208 @@ def _first_bad_row(a: np.ndarray) -> int:
     return int(np.argmax(bad))
 
 
-class _RateProfile:
-    """Time scaling ``sigma(t)`` with a linear ramp of ``dsigma/dt`` over ``ramp`` [s] at both ends.
+def _moving(state: np.ndarray) -> bool:
+    return bool(np.max(np.abs(state)) > _REST)
 
-    ``sigma`` runs over ``[0, length]`` [s of path time]; ``dsigma/dt`` goes
-    0 -> ``peak`` -> 0 with slope ``1 / ramp``, ``peak = min(1, sqrt(length / ramp))``.
-    ``ramp = 0`` is the identity (``sigma = t``).
+
+def _chain(tmap: RateProfile | TimedMap, body: Polyline | SplineBody, t: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Run the body through the time map at times ``t`` (T,).
+
+    Returns ``p(sigma)``, ``p' sigma'`` and ``p'' sigma'^2 + p' sigma''``, each (T, 3).
     """
+    s, rate, rate2 = tmap.many(t)
+    pos, vel, acc = body.many(s)
+    acc = acc * (rate * rate)[:, None] + vel * rate2[:, None]
+    return pos, vel * rate[:, None], acc
 
-    def __init__(self, length: float, ramp: float) -> None:
-        self.length = length
-        self.ramp = ramp
-        if ramp > 0.0 and length > 0.0:
-            self.peak = min(1.0, math.sqrt(length / ramp))
-            self.t_up = ramp * self.peak  # [s] end of the ramp up
-            cruise = (length - ramp * self.peak**2) / self.peak
-            self.t_down = self.t_up + cruise  # [s] start of the ramp down
-            self.total = self.t_down + self.t_up
-        else:
-            self.peak = 1.0
-            self.t_up = self.t_down = 0.0
-            self.total = length
 
-    def scalar(self, t: float) -> tuple[float, float, float]:
-        """(sigma, dsigma/dt, d2sigma/dt2) at ``t`` [s]."""
-        if self.ramp <= 0.0 or self.length <= 0.0:
-            return t, 1.0, 0.0
-        r = self.ramp
-        if t < 0.0:
-            return 0.0, 0.0, 0.0
-        if t < self.t_up:
-            return t * t / (2.0 * r), t / r, 1.0 / r
-        if t < self.t_down:
-            return 0.5 * r * self.peak**2 + self.peak * (t - self.t_up), self.peak, 0.0
-        if t < self.total:
-            u = self.total - t
-            return self.length - u * u / (2.0 * r), u / r, -1.0 / r
-        return self.length, 0.0, 0.0
+def _validate(poses: object, stamps: object) -> tuple[np.ndarray, np.ndarray | None]:
+    """Poses (N, 3) and stamps (N,) or None as float arrays; raises TrajectoryError naming a bad index."""
+    try:
+        p = np.array(poses, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise TrajectoryError(f"poses must be an (N, 3) array of numbers: {exc}") from None
+    if p.size == 0:
+        raise TrajectoryError("no poses: a trajectory needs at least one pose")
+    if p.ndim != 2 or p.shape[1] != 3:  # noqa: PLR2004 (x, y, yaw)
+        raise TrajectoryError(f"poses must have shape (N, 3) (x [m], y [m], yaw [rad]), got {p.shape}")
+    if not np.isfinite(p).all():
+        i = _first_bad_row(p)
+        raise TrajectoryError(f"pose {i} is not finite: {p[i].tolist()}")
+    n = p.shape[0]
+    if stamps is None:
+        return p, None
+    try:
+        s = np.array(stamps, dtype=float).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise TrajectoryError(f"stamps must be an (N,) array of numbers: {exc}") from None
+    if s.shape != (n,):
+        raise TrajectoryError(f"stamps must have one entry per pose ({n}), got {s.shape[0]}")
+    if not np.isfinite(s).all():
+        i = _first_bad_row(s)
+        raise TrajectoryError(f"stamp of pose {i} is not finite: {s[i]!r}")
+    return p, s
 
-    def many(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Vectorised :meth:`scalar`."""
-        if self.ramp <= 0.0 or self.length <= 0.0:
-            return t.copy(), np.ones_like(t), np.zeros_like(t)
-        r = self.ramp
-        up = (t >= 0.0) & (t < self.t_up)
-        cruise = (t >= self.t_up) & (t < self.t_down)
-        down = (t >= self.t_down) & (t < self.total)
-        after = t >= self.total
-        u = self.total - t
-        sigma = np.where(up, t * t / (2.0 * r), 0.0)
-        sigma = np.where(cruise, 0.5 * r * self.peak**2 + self.peak * (t - self.t_up), sigma)
-        sigma = np.where(down, self.length - u * u / (2.0 * r), sigma)
-        sigma = np.where(after, self.length, sigma)
-        rate = np.where(up, t / r, 0.0)
-        rate = np.where(cruise, self.peak, rate)
-        rate = np.where(down, u / r, rate)
-        rate2 = np.where(up, 1.0 / r, 0.0)
-        rate2 = np.where(down, -1.0 / r, rate2)
-        return sigma, rate, rate2
+
+def _half_widths(t: np.ndarray, p: np.ndarray, max_accel: float, max_yaw_accel: float) -> np.ndarray:
+    """Blend half-widths (K,) [s] of the interior knots (the ends are never blended)."""
+    k = p.shape[0]
+    h = np.zeros(k)
+    if k > 2:  # noqa: PLR2004 (interior knots exist)
+        dt = np.diff(t)
+        v = np.diff(p, axis=0) / dt[:, None]
+        dv = v[1:] - v[:-1]
+        need = np.maximum(np.hypot(dv[:, 0], dv[:, 1]) / max_accel, np.abs(dv[:, 2]) / max_yaw_accel)
+        room = np.minimum(dt[:-1], dt[1:])  # a ramp takes at most half of each neighbouring segment
+        h[1:-1] = 0.5 * np.minimum(need, room)
+    return h
+
+
+def _start_ramp(v0: np.ndarray, lim: Limits4) -> float:
+    """[s] duration ``T_r`` of the smooth start ramp of a late timed path leaving at velocity ``v0``."""
+    return _RAMP_FACTOR * max(math.hypot(v0[0], v0[1]) / lim[1], abs(v0[2]) / lim[3])
+
+
+def _lead_in_timed(
+    body: Polyline | SplineBody, first_due: float, start_v: np.ndarray | None, lim: Limits4,
+) -> tuple[TimedMap, Quintic | None, float]:
+    """Time map, lead-in and lateness [s] of a timed ``"blend"`` path (see the module docstring)."""
+    (p0, v0, a0), _ = body.end_states()
+    zero = np.zeros(3)
+    if start_v is not None and _moving(start_v):  # preemption: join the path on schedule
+        start = (p0, start_v, zero)
+        tmap = TimedMap(first_due, body.length)
+        t_join, end = shortest_join(start, lambda t: _chain(tmap, body, t), lim, t_min=max(first_due, 0.0))
+        return tmap, Quintic(0.0, t_join, start, end), 0.0
+    if not _moving(np.concatenate((v0, a0))):  # the path starts at rest: hold its first pose until due
+        shift = max(first_due, 0.0)
+        return TimedMap(shift, body.length), None, shift - first_due
+    rest = (p0, zero, zero)
+    t_lead = shortest_quintic(rest, (p0, v0, a0), lim)
+    if first_due >= t_lead:  # time before the first stamp: honoured exactly
+        return TimedMap(first_due, body.length), Quintic(first_due - t_lead, t_lead, rest, (p0, v0, a0)), 0.0
+    ramp = _start_ramp(v0, lim)
+    shift = max(first_due, 0.5 * ramp)
+    return TimedMap(shift, body.length, ramp), None, shift - first_due
+
+
+def _lead_out(body: Polyline | SplineBody, t_end: float, lim: Limits4) -> Quintic | None:
+    """Make the quintic from the path's last state at ``t_end`` [s] to rest at its last pose, if it moves there."""
+    _, (pn, vn, an) = body.end_states()
+    if not _moving(np.concatenate((vn, an))):
+        return None
+    rest = (pn, np.zeros(3), np.zeros(3))
+    return Quintic(t_end, shortest_quintic((pn, vn, an), rest, lim), (pn, vn, an), rest)
+
+
+def _build(
+    p: np.ndarray, s: np.ndarray | None, *, corner: CornerMode, nominal: tuple[float, float], lim: Limits4,
+    first_due: float, start_v: np.ndarray | None, scale: float,
+) -> Trajectory:
+    """Make the trajectory of validated poses (yaw unwrapped) and stamps; see :meth:`Trajectory.from_poses`."""
+    n = p.shape[0]
+    timed = s is not None and n > 1 and bool(np.all(np.diff(s) > 0.0))
+    if timed:
+        t = (s - s[0]) * scale  # type: ignore[operator]
+    else:
+        step = np.abs(np.diff(p, axis=0))
+        keep = np.ones(n, dtype=bool)
+        keep[1:] = (step > _REPEAT_TOL).any(axis=1)
+        p = p[keep]
+        d = np.diff(p, axis=0)
+        dur = np.maximum(np.hypot(d[:, 0], d[:, 1]) / nominal[0], np.abs(d[:, 2]) / nominal[1])
+        t = np.concatenate(([0.0], np.cumsum(dur))) * scale
+    blend = corner == "blend"
+    if blend and timed and is_sampled_curve(p, t, lim[1], lim[3]):
+        body: Polyline | SplineBody = SplineBody(t, p)
+    else:
+        body = Polyline(t, p, _half_widths(t, p, lim[1], lim[3]) if blend else np.zeros(p.shape[0]))
+    lead_in = lead_out = None
+    lateness = 0.0
+    if timed:
+        if blend:
+            tmap, lead_in, lateness = _lead_in_timed(body, first_due, start_v, lim)
+            if lead_in is None or lead_in.t1 < tmap.end:
+                lead_out = _lead_out(body, tmap.end, lim)
+        else:  # impulse: the velocity jumps at the first stamp; a late path is shifted
+            tmap = TimedMap(max(first_due, 0.0), body.length)
+            lateness = tmap.shift - first_due
+        return Trajectory(body, tmap, corner=corner, timed_by_stamps=True, lead_in=lead_in, lead_out=lead_out,
+                          lateness=lateness, time_scale=scale)
+    ramp = 0.0
+    if blend and p.shape[0] > 1:
+        ramp = max(body.v_max / lim[1], body.w_max / lim[3])  # type: ignore[union-attr]
+    moving = blend and start_v is not None and _moving(start_v) and body.length > 0.0
+    rate = RateProfile(body.length, ramp, start_ramp=not moving)
+    if moving:
+        start = (p[0], start_v, np.zeros(3))
+        t_join, end = shortest_join(start, lambda tt: _chain(rate, body, tt), lim)
+        lead_in = Quintic(0.0, t_join, start, end)
+    return Trajectory(body, rate, corner=corner, timed_by_stamps=False, lead_in=lead_in, ramp=ramp,
+                      time_scale=scale)
 
 
 class Trajectory:
     """A reference ``X_d(t)`` through poses; build it with :meth:`from_poses`.
 
-    Internally: ``K`` knots (the kept poses) at path times ``s_k`` [s], the
-    segment velocities between them, and at each interior knot a blend
-    half-width ``h_k`` [s] (all zero in ``"impulse"`` mode). On a segment the
-    path is linear in ``s``; within ``h_k`` of knot ``k`` a quadratic
-    correction ``dV_k (|s - s_k| - h_k)^2 / (4 h_k)`` is added (the parabolic
-    blend). Time ``t`` maps to path time by the rate profile ``s = sigma(t)``
-    (the identity in ``"impulse"`` mode), so that ``X_d(t) = p(sigma(t))``,
-    ``Xdot_d = p' sigma'``, ``Xddot_d = p'' sigma'^2 + p' sigma''``.
+    Internally: a *body* in path time ``s`` [s] (straight segments with
+    parabolic blends, or a cubic spline), a time map ``s = sigma(t)`` (the
+    untimed start/stop rate profile, or the timed shift with its optional
+    start ramp), so that ``X_d(t) = p(sigma(t))``, ``Xdot_d = p' sigma'``,
+    ``Xddot_d = p'' sigma'^2 + p' sigma''``, and optional quintic lead-in and
+    lead-out pieces in trajectory time.
     """
 
     def __init__(
         self,
-        knot_times: np.ndarray,
-        knots: np.ndarray,
-        half_widths: np.ndarray,
+        body: Polyline | SplineBody,
+        tmap: RateProfile | TimedMap,
         *,
         corner: CornerMode,
         timed_by_stamps: bool,
-        ramp: float,
+        lead_in: Quintic | None = None,
+        lead_out: Quintic | None = None,
+        lateness: float = 0.0,
+        time_scale: float = 1.0,
+        ramp: float = 0.0,
     ) -> None:
-        """Use :meth:`from_poses`; this takes already validated knot arrays (path time from 0)."""
-        self._s = np.ascontiguousarray(knot_times, dtype=float)  # (K,) [s] path time
-        self._p = np.ascontiguousarray(knots, dtype=float)  # (K, 3)
-        k = self._s.shape[0]
-        seg_v = np.diff(self._p, axis=0) / np.diff(self._s)[:, None] if k > 1 else np.zeros((0, 3))
-        zero = np.zeros((1, 3))
-        self._v_out = np.concatenate((seg_v, zero))  # (K, 3) velocity leaving knot k (0 after the last)
-        self._v_in = np.concatenate((zero, seg_v))  # (K, 3) velocity arriving at knot k (0 before the first)
-        self._dv = self._v_out - self._v_in  # (K, 3) velocity jump at knot k
-        self._h = np.ascontiguousarray(half_widths, dtype=float)  # (K,) [s]
-        safe_h = np.where(self._h > 0.0, self._h, 1.0)
-        self._acc = np.where((self._h > 0.0)[:, None], self._dv / (2.0 * safe_h)[:, None], 0.0)  # (K, 3)
-        self._rate = _RateProfile(float(self._s[-1]), ramp)
+        """Use :meth:`from_poses`; this takes the already built pieces."""
+        self._body = body
+        self._map = tmap
+        self._lead_in = lead_in
+        self._lead_out = lead_out
+        self._p0 = np.array(body.knots[0], dtype=float)
         self.corner: CornerMode = corner
         self.timed_by_stamps = timed_by_stamps
-        #: [s] time by which the timed poses are reached later than their path time (full-rate case)
-        self.time_offset = 0.5 * ramp if self._rate.peak == 1.0 else float("nan")
-        #: [s] time from rest at the first pose to rest at the last
-        self.duration = float(self._rate.total)
-        v_max = float(np.max(np.hypot(seg_v[:, 0], seg_v[:, 1]))) if k > 1 else 0.0
-        blend = float(np.max(np.hypot(self._acc[:, 0], self._acc[:, 1]))) if k else 0.0
-        #: [m/s^2] largest linear acceleration of a corner ramp or of the start/stop ramp
-        self.peak_acceleration = max(blend, v_max / ramp if ramp > 0.0 else 0.0)
+        #: whether the path is interpolated by a cubic spline (a sampled curve, ``"blend"``)
+        self.smooth = isinstance(body, SplineBody)
+        #: [s] by which the whole path is shifted late because the lead-in did not fit before its first stamp
+        self.lateness = float(lateness)
+        #: [-] uniform time scale factor applied to the path (>= 1; 1: as given)
+        self.time_scale = float(time_scale)
+        #: [ns] absolute time of ``t = 0`` in the controller's clock, if the builder fixed it (None: when started)
+        self.origin_ns: int | None = None
+        ends = [tmap.end, lead_in.t1 if lead_in is not None else 0.0]
+        #: [s] time from the start to rest at the last pose
+        self.duration = float(lead_out.t1 if lead_out is not None else max(ends))
+        if isinstance(tmap, RateProfile):
+            #: [s] time by which the poses are reached later than their path time (after the start)
+            self.time_offset = 0.5 * ramp if tmap.peak == 1.0 and tmap.up > 0.0 else float("nan")
+            if ramp <= 0.0:
+                self.time_offset = 0.0
+            ramp_acc = body.v_max / ramp if ramp > 0.0 else 0.0  # type: ignore[union-attr]
+        else:
+            self.time_offset = tmap.shift
+            ramp_acc = 0.0
+        #: [m/s^2] largest linear acceleration of the path (corner ramps, spline, untimed start/stop ramp)
+        self.peak_acceleration = max(self._body_peak_acceleration(), ramp_acc)
+
+    def _body_peak_acceleration(self) -> float:
+        body = self._body
+        if isinstance(body, SplineBody):  # piecewise-linear acceleration: its peaks are at the knots
+            acc = body.many(body.knot_times)[2]
+            return float(np.max(np.hypot(acc[:, 0], acc[:, 1])))
+        return body.peak_acceleration
 
     # -- construction ---------------------------------------------------------------------------
 
@@ -241,6 +395,11 @@ class Trajectory:
         corner: CornerMode = "blend",
         max_accel: float = 1.0,
         max_yaw_accel: float = 2.0,
+        max_speed: float = math.inf,
+        max_yaw_rate: float = math.inf,
+        first_due: float = 0.0,
+        start_velocity: np.ndarray | Sequence[float] | None = None,
+        time_scale: float = 1.0,
     ) -> Trajectory:
         """Build a trajectory through ``poses``.
 
@@ -256,10 +415,18 @@ class Trajectory:
             Largest yaw rate [rad/s] for untimed paths.
         corner : {"blend", "impulse"}
             Corner handling, see the module docstring.
-        max_accel : float
-            ``"blend"``: linear acceleration [m/s^2] of the corner and start/stop ramps.
-        max_yaw_accel : float
-            ``"blend"``: yaw acceleration [rad/s^2] of the corner and start/stop ramps.
+        max_accel, max_yaw_accel : float
+            ``"blend"``: linear [m/s^2] and yaw [rad/s^2] acceleration of the corner
+            ramps, the start/stop ramps and the lead-ins and lead-outs.
+        max_speed, max_yaw_rate : float
+            [m/s], [rad/s] the speeds the lead-ins and lead-outs keep (inf: none).
+        first_due : float
+            [s] trajectory time at which the first pose of a timed path is due.
+        start_velocity : array_like (3,), optional
+            ``Xdot [m/s], Ydot [m/s], phidot [rad/s]`` of the vehicle when the path
+            is taken (preemption); None: at rest.
+        time_scale : float
+            Uniform slow-down factor ``f >= 1`` of the path, see the module docstring.
 
         Raises
         ------
@@ -269,153 +436,96 @@ class Trajectory:
         """
         if corner not in _CORNERS:
             raise TrajectoryError(f"corner must be one of {_CORNERS}, got {corner!r}")
-        nominal_speed = _positive("nominal_speed", nominal_speed, "m/s")
-        nominal_yaw_rate = _positive("nominal_yaw_rate", nominal_yaw_rate, "rad/s")
-        max_accel = _positive("max_accel", max_accel, "m/s^2")
-        max_yaw_accel = _positive("max_yaw_accel", max_yaw_accel, "rad/s^2")
-        try:
-            p = np.array(poses, dtype=float)
-        except (TypeError, ValueError) as exc:
-            raise TrajectoryError(f"poses must be an (N, 3) array of numbers: {exc}") from None
-        if p.size == 0:
-            raise TrajectoryError("no poses: a trajectory needs at least one pose")
-        if p.ndim != 2 or p.shape[1] != 3:
-            raise TrajectoryError(f"poses must have shape (N, 3) (x [m], y [m], yaw [rad]), got {p.shape}")
-        if not np.isfinite(p).all():
-            i = _first_bad_row(p)
-            raise TrajectoryError(f"pose {i} is not finite: {p[i].tolist()}")
-        n = p.shape[0]
-        s = None
-        if stamps is not None:
-            try:
-                s = np.array(stamps, dtype=float).reshape(-1)
-            except (TypeError, ValueError) as exc:
-                raise TrajectoryError(f"stamps must be an (N,) array of numbers: {exc}") from None
-            if s.shape != (n,):
-                raise TrajectoryError(f"stamps must have one entry per pose ({n}), got {s.shape[0]}")
-            if not np.isfinite(s).all():
-                i = _first_bad_row(s)
-                raise TrajectoryError(f"stamp of pose {i} is not finite: {s[i]!r}")
+        nominal = (_positive("nominal_speed", nominal_speed, "m/s"),
+                   _positive("nominal_yaw_rate", nominal_yaw_rate, "rad/s"))
+        f = _positive("time_scale", time_scale, "-")
+        lim = (_positive("max_speed", max_speed, "m/s", allow_inf=True) / f,
+               _positive("max_accel", max_accel, "m/s^2") / f**2,
+               _positive("max_yaw_rate", max_yaw_rate, "rad/s", allow_inf=True) / f,
+               _positive("max_yaw_accel", max_yaw_accel, "rad/s^2") / f**2)
+        if not math.isfinite(first_due):
+            raise TrajectoryError(f"first_due [s] must be finite, got {first_due!r}")
+        start_v = None
+        if start_velocity is not None:
+            start_v = np.array(start_velocity, dtype=float).reshape(-1)
+            if start_v.shape != (3,) or not np.isfinite(start_v).all():
+                raise TrajectoryError(f"start_velocity must be 3 finite numbers, got {start_velocity!r}")
+        p, s = _validate(poses, stamps)
         p[:, 2] = np.unwrap(p[:, 2])
-        timed = s is not None and n > 1 and bool(np.all(np.diff(s) > 0.0))
-        if timed:
-            t = s - s[0]
-        else:
-            step = np.abs(np.diff(p, axis=0))
-            keep = np.ones(n, dtype=bool)
-            keep[1:] = (step > _REPEAT_TOL).any(axis=1)
-            p = p[keep]
-            d = np.diff(p, axis=0)
-            dur = np.maximum(np.hypot(d[:, 0], d[:, 1]) / nominal_speed, np.abs(d[:, 2]) / nominal_yaw_rate)
-            t = np.concatenate(([0.0], np.cumsum(dur)))
-        k = p.shape[0]
-        h = np.zeros(k)
-        ramp = 0.0
-        if corner == "blend" and k > 1:
-            dt = np.diff(t)
-            v = np.diff(p, axis=0) / dt[:, None]
-            if k > 2:
-                dv = v[1:] - v[:-1]  # at the interior knots
-                need = np.maximum(np.hypot(dv[:, 0], dv[:, 1]) / max_accel, np.abs(dv[:, 2]) / max_yaw_accel)
-                room = np.minimum(dt[:-1], dt[1:])  # a ramp takes at most half of each neighbouring segment
-                h[1:-1] = 0.5 * np.minimum(need, room)
-            ramp = max(
-                float(np.max(np.hypot(v[:, 0], v[:, 1]))) / max_accel,
-                float(np.max(np.abs(v[:, 2]))) / max_yaw_accel,
-            )
-        return cls(t, p, h, corner=corner, timed_by_stamps=timed, ramp=ramp)
+        return _build(p, s, corner=corner, nominal=nominal, lim=lim, first_due=float(first_due),
+                      start_v=start_v, scale=f)
 
     # -- properties -----------------------------------------------------------------------------
 
     @property
     def knot_times(self) -> np.ndarray:
-        """Path times [s] of the (kept) poses, shape (K,); equal to times for ``"impulse"``."""
-        return self._s.copy()
+        """Path times [s] of the (kept) poses from 0, shape (K,) (scaled by :attr:`time_scale`)."""
+        return np.array(self._body.knot_times, dtype=float)
 
     @property
     def knots(self) -> np.ndarray:
         """The kept poses, yaw unwrapped, shape (K, 3)."""
-        return self._p.copy()
+        return np.array(self._body.knots, dtype=float)
 
     @property
     def start(self) -> np.ndarray:
         """First pose (3,)."""
-        return self._p[0].copy()
+        return self._p0.copy()
 
     @property
     def end(self) -> np.ndarray:
         """Last pose (3,), yaw unwrapped."""
-        return self._p[-1].copy()
+        return np.array(self._body.knots[-1], dtype=float)
 
     @property
     def cruise_window(self) -> tuple[float, float]:
-        """(start, end) [s] of the time between the start ramp and the stop ramp (whole trajectory if none)."""
-        prof = self._rate
-        if prof.ramp <= 0.0 or prof.length <= 0.0:
+        """(start, end) [s] between the start ramp or lead-in and the stop ramp or last stamp."""
+        lo, hi = self._map.window
+        if self._lead_in is not None:
+            lo = max(lo, self._lead_in.t1)
+        return float(lo), float(max(lo, hi))
+
+    @property
+    def stamped_window(self) -> tuple[float, float]:
+        """(start, end) [s] of the path itself: first to last pose (untimed: the whole trajectory)."""
+        if isinstance(self._map, RateProfile):
             return 0.0, self.duration
-        return float(prof.t_up), float(prof.t_down)
+        return float(self._map.shift), float(self._map.end)
 
     def time_of(self, path_time: np.ndarray | float) -> np.ndarray:
-        """Times [s] at which the reference passes the given path times (inverse of ``sigma``)."""
-        s = np.asarray(path_time, dtype=float)
-        prof = self._rate
-        if prof.ramp <= 0.0 or prof.length <= 0.0:
-            return s.copy()
-        r = prof.ramp
-        s_up = 0.5 * r * prof.peak**2
-        s_down = s_up + prof.peak * (prof.t_down - prof.t_up)
-        up = np.sqrt(np.maximum(2.0 * r * s, 0.0))
-        cruise = prof.t_up + (s - s_up) / prof.peak
-        down = prof.total - np.sqrt(np.maximum(2.0 * r * (prof.length - s), 0.0))
-        return np.where(s < s_up, up, np.where(s <= s_down, cruise, down))
+        """Invert ``sigma``: the times [s] at which the reference passes the given path times."""
+        return self._map.time_of(np.asarray(path_time, dtype=float))
 
     def corner_times(self, min_angle: float = math.radians(20.0)) -> np.ndarray:
-        """Times [s] of the interior poses where the direction of travel turns by more than ``min_angle`` [rad]."""
-        if self._s.shape[0] < 3:
+        """Find the times [s] of the interior poses where the direction of travel turns by over ``min_angle`` [rad]."""
+        body = self._body
+        if isinstance(body, SplineBody) or body.knot_times.shape[0] < 3:  # noqa: PLR2004 (interior knots)
             return np.zeros(0)
-        vin = self._v_in[1:-1, :2]
-        vout = self._v_out[1:-1, :2]
+        vin = body.v_in[1:-1, :2]
+        vout = body.v_out[1:-1, :2]
         cross = vin[:, 0] * vout[:, 1] - vin[:, 1] * vout[:, 0]
         dot = np.einsum("ij,ij->i", vin, vout)
         moving = (np.hypot(vin[:, 0], vin[:, 1]) > 0.0) & (np.hypot(vout[:, 0], vout[:, 1]) > 0.0)
         turn = np.abs(np.arctan2(cross, dot))
-        return self.time_of(self._s[1:-1][moving & (turn > min_angle)])
+        return self.time_of(body.knot_times[1:-1][moving & (turn > min_angle)])
 
     def __len__(self) -> int:
-        """Number of kept poses."""
-        return int(self._s.shape[0])
+        """Return the number of kept poses."""
+        return int(self._body.knot_times.shape[0])
 
     # -- sampling -------------------------------------------------------------------------------
 
-    def _path_scalar(self, s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        sk = self._s
-        i = int(np.searchsorted(sk, s, side="right")) - 1  # last knot at or before s, -1 if none
-        if i < 0:
-            return self._p[0].copy(), np.zeros(3), np.zeros(3)
-        pos = self._p[i] + self._v_out[i] * (s - sk[i])
-        vel = self._v_out[i].copy()
-        acc = np.zeros(3)
-        # blend of knot i (s after it) or of knot i + 1 (s before it); they never overlap
-        h = self._h[i]
-        since = s - sk[i]  # [s] path time since knot i
-        if since < h:
-            gap = since - h
-            pos += self._dv[i] * (gap * gap / (4.0 * h))
-            vel += self._dv[i] * (gap / (2.0 * h))
-            acc[:] = self._acc[i]
-        elif i + 1 < sk.shape[0]:
-            h = self._h[i + 1]
-            until = sk[i + 1] - s  # [s] path time until knot i + 1
-            if until <= h:  # right-continuous: the ramp's acceleration from its first instant
-                gap = h - until
-                pos += self._dv[i + 1] * (gap * gap / (4.0 * h))
-                vel += self._dv[i + 1] * (gap / (2.0 * h))
-                acc[:] = self._acc[i + 1]
-        return pos, vel, acc
-
     def _scalar(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        sigma, rate, rate2 = self._rate.scalar(t)
-        pos, vel, acc = self._path_scalar(sigma)
+        lead = self._lead_in
+        if lead is not None and t < lead.t1:
+            if t < 0.0:
+                return self._p0.copy(), np.zeros(3), np.zeros(3)
+            return lead.scalar(t)
+        lead = self._lead_out
+        if lead is not None and t >= lead.t0:
+            return lead.scalar(t)
+        sigma, rate, rate2 = self._map.scalar(t)
+        pos, vel, acc = self._body.scalar(sigma)
         if rate2 != 0.0 or rate != 1.0:
             acc *= rate * rate
             acc += vel * rate2
@@ -423,7 +533,7 @@ class Trajectory:
         return pos, vel, acc
 
     def sample(self, t: float, hold: float = 0.0) -> Reference:
-        """The reference at time ``t`` [s] since the start (O(log N)).
+        """Sample the reference at time ``t`` [s] since the start (O(log N)).
 
         Before 0: the first pose, at rest. After :attr:`duration`: the last pose, at rest.
 
@@ -449,34 +559,19 @@ class Trajectory:
     def sample_many(self, t: np.ndarray | Sequence[float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Vectorised :meth:`sample`: ``(position, velocity, acceleration)``, each (T, 3)."""
         t = np.asarray(t, dtype=float).reshape(-1)
-        s, rate, rate2 = self._rate.many(t)
-        sk = self._s
-        kk = sk.shape[0]
-        i = np.searchsorted(sk, s, side="right") - 1
-        ic = np.maximum(i, 0)
-        before = i < 0
-        ds = np.where(before, 0.0, s - sk[ic])
-        vel = np.where(before[:, None], 0.0, self._v_out[ic])
-        pos = self._p[ic] + vel * ds[:, None]
-        acc = np.zeros_like(pos)
-        h = self._h[ic]
-        on = (~before) & (ds < h)  # blend of knot i, s just after it
-        if on.any():
-            gap = ds[on] - h[on]
-            dv = self._dv[ic[on]]
-            pos[on] += dv * (gap * gap / (4.0 * h[on]))[:, None]
-            vel[on] += dv * (gap / (2.0 * h[on]))[:, None]
-            acc[on] = self._acc[ic[on]]
-        jc = np.minimum(i + 1, kk - 1)
-        until = np.where(i + 1 < kk, sk[jc] - s, np.inf)  # [s] path time until knot i + 1
-        hj = self._h[jc]
-        on = until <= hj  # blend of knot i + 1, s just before it (right-continuous)
-        if on.any():
-            gap = hj[on] - until[on]
-            dv = self._dv[jc[on]]
-            pos[on] += dv * (gap * gap / (4.0 * hj[on]))[:, None]
-            vel[on] += dv * (gap / (2.0 * hj[on]))[:, None]
-            acc[on] = self._acc[jc[on]]
-        acc = acc * (rate * rate)[:, None] + vel * rate2[:, None]
-        vel = vel * rate[:, None]
+        pos, vel, acc = _chain(self._map, self._body, t)
+        lead = self._lead_out
+        if lead is not None:
+            on = t >= lead.t0
+            if on.any():
+                pos[on], vel[on], acc[on] = lead.many(t[on])
+        lead = self._lead_in
+        if lead is not None:
+            on = t < lead.t1
+            if on.any():
+                pos[on], vel[on], acc[on] = lead.many(t[on])
+                before = t < 0.0
+                pos[before] = self._p0
+                vel[before] = 0.0
+                acc[before] = 0.0
         return pos, vel, acc
