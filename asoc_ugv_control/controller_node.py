@@ -125,6 +125,12 @@ class ControllerConfig:
                              gt=0.0, hi=1000.0)
     max_yaw_accel: float = param(2.0, "blend: yaw acceleration of corner and start/stop ramps", unit="rad/s^2",
                                  gt=0.0, hi=1000.0)
+    max_speed: float = param(5.0, "speed limit of the reference: faster paths are time-scaled", unit="m/s",
+                             gt=0.0, hi=1000.0)
+    max_yaw_rate: float = param(10.0, "yaw rate limit of the reference: faster paths are time-scaled", unit="rad/s",
+                                gt=0.0, hi=1000.0)
+    infeasible_path: str = param("scale", "a path over the limits (speed, acceleration, torque_limit): time-scaled "
+                                 "to them with a warning, or rejected", choices=("scale", "reject"))
     odom_timeout: float = param(0.25, "odometry or joint states older than this mean zero torque (timer mode)",
                                 unit="s", gt=0.0, hi=3600.0)
     start_tolerance: float = param(0.05, "prepend the current pose to a path whose first pose is farther than this",
@@ -151,14 +157,17 @@ class ControllerConfig:
         """Per-wheel torque limit [N m] as the laws take it: ``math.inf`` for the parameter's 0 (none)."""
         return self.torque_limit if self.torque_limit > 0.0 else math.inf
 
-    def tracker_config(self) -> TrackerConfig:
-        """Return the path tracker's share of the parameters."""
+    def tracker_config(self, model: AsocModel | None = None) -> TrackerConfig:
+        """Return the path tracker's share of the parameters (``model``: its own, for the torque check)."""
         compensate = self.hold_compensation and self.controller_type == "inverse_dynamics"
         return TrackerConfig(
             nominal_speed=self.nominal_speed, nominal_yaw_rate=self.nominal_yaw_rate,
             corner=self.corner,  # type: ignore[arg-type]  (checked against the choices)
             max_accel=self.max_accel, max_yaw_accel=self.max_yaw_accel, start_tolerance=self.start_tolerance,
             start_yaw_tolerance=self.start_yaw_tolerance, sample_hold=self.period if compensate else 0.0,
+            max_speed=self.max_speed, max_yaw_rate=self.max_yaw_rate, torque_limit=self.law_torque_limit,
+            infeasible_path=self.infeasible_path,  # type: ignore[arg-type]  (checked against the choices)
+            torque_model=model,
         )
 
 
@@ -249,7 +258,8 @@ class ControllerNode(Node):
         at_rest = Reference(np.zeros(3), np.zeros(3), np.zeros(3))
         self.controller.compute(pose, velocity, alpha, np.zeros(2 * n), at_rest)
         self.controller.reset()
-        self.tracker = PathTracker(cfg.tracker_config())
+        # The tracker's own model: paths may be built (torque check) on the worker thread.
+        self.tracker = PathTracker(cfg.tracker_config(AsocModel(self.vehicle, cfg.model)))
         # inputs (the latest of each)
         self._odom: Odometry | None = None
         self._joints: JointState | None = None
@@ -376,7 +386,7 @@ class ControllerNode(Node):
             self._publish_torque(self._zero)
             return
         ready = self._builder.take() if self._builder is not None else None
-        step = self.tracker.update(now_ns, state.pose, ready)
+        step = self.tracker.update(now_ns, state.pose, ready, velocity=state.velocity)
         self._apply(step)
         if step.started:
             self.controller.reset()

@@ -43,12 +43,13 @@ import math
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from asoc_ugv_sim.model import wrap_angle
 
+from .timing import InfeasibleMode, Limits, due_times, plan
 from .trajectory import CornerMode, Reference, Trajectory, TrajectoryError
 
 __all__ = [
@@ -88,6 +89,16 @@ class TrackerConfig:
     start_tolerance: float = 0.05  # [m] prepend the current pose beyond this distance from the first pose
     start_yaw_tolerance: float = 0.1  # [rad] ... or beyond this heading difference
     sample_hold: float = 0.0  # [s] ``hold`` of Trajectory.sample (zero-order-hold compensation), 0: off
+    max_speed: float = math.inf  # [m/s] limits of the reference (asoc_ugv_control.timing)
+    max_yaw_rate: float = math.inf  # [rad/s]
+    torque_limit: float = math.inf  # [N m] per wheel, checked on torque_model
+    infeasible_path: InfeasibleMode = "scale"  # a path over the limits: time-scaled, or rejected
+    torque_model: Any = field(default=None, compare=False, repr=False)  # AsocModel for the torque check
+
+    def limits(self) -> Limits:
+        """Return the limits of the reference."""
+        return Limits(max_speed=self.max_speed, max_accel=self.max_accel, max_yaw_rate=self.max_yaw_rate,
+                      max_yaw_accel=self.max_yaw_accel, torque_limit=self.torque_limit, model=self.torque_model)
 
 
 @dataclass
@@ -153,6 +164,7 @@ class PathTracker:
         self._complete = False
         self._status = IDLE
         self._base_status = IDLE  # the status a valid state brings back after stale_odometry
+        self._last_tick_ns = 0  # [ns] time of the last update (absolute stamps of paths built off the tick)
 
     # -- state -----------------------------------------------------------------------------------
 
@@ -183,18 +195,27 @@ class PathTracker:
 
     # -- paths -----------------------------------------------------------------------------------
 
-    def build(self, poses: np.ndarray, stamps: np.ndarray, pose: np.ndarray) -> tuple[Trajectory, list[Event]]:
+    def build(self, poses: np.ndarray, stamps: np.ndarray, pose: np.ndarray, velocity: np.ndarray | None = None,
+              now_ns: int | None = None) -> tuple[Trajectory, list[Event]]:
         """Build the trajectory of a path for a vehicle at ``pose`` (prepended if away from the start).
 
+        ``velocity`` (3,): the vehicle's inertial velocity (a preemption at speed
+        starts the reference with it); ``now_ns`` [ns]: the time the path is
+        taken (absolute stamps are due relative to it; the trajectory starts
+        there). Without it (the worker thread) the last tick's time resolves
+        absolute stamps and the trajectory starts when installed.
         Reads only the configuration, so a worker thread may call it.
 
         Raises
         ------
         TrajectoryError
-            If the poses or stamps cannot make a trajectory.
+            If the poses or stamps cannot make a trajectory, or exceed the limits
+            with ``infeasible_path`` "reject".
         """
         cfg = self.config
         events = []
+        now = (self._last_tick_ns if now_ns is None else now_ns) * 1e-9  # [s]
+        stamps, kind = due_times(stamps, now)
         first = poses[0]
         dist = math.hypot(pose[0] - first[0], pose[1] - first[1])
         dyaw = float(wrap_angle(pose[2] - first[2]))
@@ -205,10 +226,14 @@ class PathTracker:
             stamps = np.concatenate(([stamps[0] - lead], stamps))
             events.append(Event(logging.INFO, f"vehicle {dist:.3f} m, {dyaw:.3f} rad from the path's start: "
                                               "prepending the current pose"))
-        traj = Trajectory.from_poses(
-            poses, stamps, nominal_speed=cfg.nominal_speed, nominal_yaw_rate=cfg.nominal_yaw_rate,
-            corner=cfg.corner, max_accel=cfg.max_accel, max_yaw_accel=cfg.max_yaw_accel,
+        planned = plan(
+            poses, stamps, limits=cfg.limits(), kind=kind, infeasible=cfg.infeasible_path,
+            nominal_speed=cfg.nominal_speed, nominal_yaw_rate=cfg.nominal_yaw_rate, corner=cfg.corner,
+            first_due=float(stamps[0]) if kind != "untimed" else 0.0, start_velocity=velocity,
         )
+        events.extend(Event(logging.WARNING, text) for text in planned.warnings)
+        traj = planned.trajectory
+        traj.origin_ns = now_ns
         return traj, events
 
     def reject(self, why: str) -> Output:
@@ -223,7 +248,8 @@ class PathTracker:
 
     # -- ticks -----------------------------------------------------------------------------------
 
-    def update(self, now_ns: int, pose: np.ndarray, ready: PreparedPath | None = None) -> Output:
+    def update(self, now_ns: int, pose: np.ndarray, ready: PreparedPath | None = None,
+               velocity: np.ndarray | None = None) -> Output:
         """One tick with a valid state: start what is pending, sample the reference, detect completion.
 
         Parameters
@@ -234,14 +260,17 @@ class PathTracker:
             The measured pose ``X [m], Y [m], phi [rad]``.
         ready : PreparedPath, optional
             A path the worker has made ready since the last tick; it starts now.
+        velocity : ndarray (3,), optional
+            The measured inertial velocity ``Xdot [m/s], Ydot [m/s], phidot [rad/s]``.
         """
         out = Output()
+        self._last_tick_ns = now_ns
         if self._status == STALE:
             self._set_status(self._base_status, out)
         if ready is not None:
             self._accept(ready, now_ns, out)
         if self._pending is not None:
-            self._start_pending(pose, now_ns, out)
+            self._start_pending(pose, now_ns, out, velocity)
         traj = self._trajectory
         if traj is not None:
             out.t = t = (now_ns - self._t0_ns) * 1e-9
@@ -290,7 +319,7 @@ class PathTracker:
             self._pending = None
             self._install(ready.trajectory, now_ns, out)
 
-    def _start_pending(self, pose: np.ndarray, now_ns: int, out: Output) -> None:
+    def _start_pending(self, pose: np.ndarray, now_ns: int, out: Output, velocity: np.ndarray | None) -> None:
         poses, stamps = self._pending  # type: ignore[misc]
         self._pending = None
         if poses.shape[0] == 0:
@@ -302,7 +331,7 @@ class PathTracker:
             out.events.append(Event(logging.INFO, f"holding x {pose[0]:.3f} m, y {pose[1]:.3f} m"))
             return
         try:
-            traj, events = self.build(poses, stamps, pose)
+            traj, events = self.build(poses, stamps, pose, velocity, now_ns)
         except TrajectoryError as exc:
             out.events.append(Event(logging.ERROR, f"path rejected: {exc}"))
             self._set_status(REJECTED + str(exc), out)
@@ -313,12 +342,14 @@ class PathTracker:
     def _install(self, traj: Trajectory, now_ns: int, out: Output) -> None:
         self._trajectory = traj
         self._hold = None
-        self._t0_ns = now_ns
+        self._t0_ns = now_ns if traj.origin_ns is None else traj.origin_ns
         self._complete = False
         self._base_status = TRACKING
         self._set_status(TRACKING, out)
         out.started = True
         timing = "timed by stamps" if traj.timed_by_stamps else f"at {self.config.nominal_speed:g} m/s"
+        if traj.time_scale != 1.0:
+            timing += f", time-scaled x{traj.time_scale:.2f} to the limits"
         out.events.append(Event(logging.INFO, f"tracking {len(traj)} poses over {traj.duration:.2f} s "
                                               f"({timing}, corners {traj.corner})"))
 
