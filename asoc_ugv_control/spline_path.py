@@ -6,11 +6,10 @@ Sampled curve or polyline
     are meant (a square, a staircase). :func:`is_sampled_curve` tells them
     apart, pose by pose: interior pose ``k`` is a *corner* if
 
-    * the direction of travel turns there by more than ``max_turn`` (20 deg,
+    * the direction of travel turns there by more than ``MAX_TURN`` (20 deg,
       the angle :meth:`~asoc_ugv_control.trajectory.Trajectory.corner_times`
-      also uses), counted only where both neighbouring segments move faster
-      than ``max_accel * dt`` (below that the direction of a sample is noise);
-    * or the linear velocity changes by more than ``max_ratio`` (50 %) of the
+      also uses), counted where both neighbouring segments move;
+    * or the linear velocity changes by more than ``MAX_RATIO`` (50 %) of the
       larger neighbouring speed plus what ``max_accel`` gives over the mean
       duration ``dt`` of the two segments (a dwell, a stop, a speed step);
     * or the yaw rate changes likewise (``max_yaw_accel``).
@@ -46,6 +45,7 @@ from scipy.interpolate import CubicSpline
 __all__ = ["Quintic", "SplineBody", "is_sampled_curve", "shortest_join", "shortest_quintic"]
 
 MAX_TURN = math.radians(20.0)  # [rad] a larger turn of the direction of travel at a pose is a corner
+_MOVING = 1e-6  # [m/s] a segment slower than this has no direction of travel
 _MIN_CURVE = 3  # poses: fewer are a polyline (a line or nothing)
 MAX_RATIO = 0.5  # [-] a larger velocity change (relative to the faster neighbour) is a corner
 _TAU = np.linspace(0.0, 1.0, 65)  # normalised time at which the peaks of a quintic are sampled
@@ -64,7 +64,7 @@ def _corners(p: np.ndarray, t: np.ndarray, max_accel: float, max_yaw_accel: floa
     sout = np.hypot(vout[:, 0], vout[:, 1])
     cross = vin[:, 0] * vout[:, 1] - vin[:, 1] * vout[:, 0]
     dot = vin[:, 0] * vout[:, 0] + vin[:, 1] * vout[:, 1]
-    moving = np.minimum(sin, sout) > max_accel * dt_mean
+    moving = np.minimum(sin, sout) > _MOVING
     turn = moving & (np.abs(np.arctan2(cross, dot)) > MAX_TURN)
     dv = np.hypot(vout[:, 0] - vin[:, 0], vout[:, 1] - vin[:, 1])
     jump = dv > MAX_RATIO * np.maximum(sin, sout) + max_accel * dt_mean

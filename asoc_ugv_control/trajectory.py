@@ -487,10 +487,10 @@ class Trajectory:
 
     @property
     def stamped_window(self) -> tuple[float, float]:
-        """(start, end) [s] of the path itself: first to last pose (untimed: the whole trajectory)."""
+        """(start, end) [s] of the path itself: first (after a start ramp) to last pose (untimed: everything)."""
         if isinstance(self._map, RateProfile):
             return 0.0, self.duration
-        return float(self._map.shift), float(self._map.end)
+        return self._map.window
 
     def time_of(self, path_time: np.ndarray | float) -> np.ndarray:
         """Invert ``sigma``: the times [s] at which the reference passes the given path times."""
