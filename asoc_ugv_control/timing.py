@@ -116,14 +116,9 @@ def due_times(stamps: np.ndarray, now: float) -> tuple[np.ndarray, str]:
     return s - now, "absolute"
 
 
-def _grid(traj: Trajectory, lo: float, hi: float) -> np.ndarray:
-    n = int(min(_MAX_SAMPLES, max(2, math.ceil((hi - lo) / _DT) + 1)))
-    return np.linspace(lo, hi, n)
-
-
 def _torque_peak(traj: Trajectory, model: AsocModel) -> float:
     """Largest |wheel torque| [N m] of the inverse dynamics along the whole trajectory."""
-    t = _grid(traj, 0.0, traj.duration)
+    t = np.linspace(0.0, traj.duration, int(min(_MAX_SAMPLES, max(2, math.ceil(traj.duration / _DT) + 1))))
     pos, vel, acc = traj.sample_many(t)
     x = model.initial_state(pos[0], vel[0], caster_headings=pos[0, 2])  # swivel 0
     pose, velocity, alpha, _ = model.split(x)
@@ -140,8 +135,8 @@ def _torque_peak(traj: Trajectory, model: AsocModel) -> float:
 
 def peaks(traj: Trajectory, limits: Limits | None = None) -> Peaks:
     """Sample the peaks of ``traj`` (see the module docstring); the torque needs ``limits.model``."""
-    lo, hi = traj.stamped_window
-    _, vel, acc = traj.sample_many(_grid(traj, lo, hi))
+    length = float(traj.knot_times[-1])
+    vel, acc = traj.path_samples(int(min(_MAX_SAMPLES, math.ceil(length / _DT) + 1)))
     accel = float(np.max(np.hypot(acc[:, 0], acc[:, 1]))) if traj.timed_by_stamps else math.nan
     yaw_accel = float(np.max(np.abs(acc[:, 2]))) if traj.timed_by_stamps else math.nan
     torque = math.nan

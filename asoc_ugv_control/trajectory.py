@@ -492,6 +492,15 @@ class Trajectory:
             return 0.0, self.duration
         return self._map.window
 
+    def path_samples(self, count: int) -> tuple[np.ndarray, np.ndarray]:
+        """Sample the path itself (no lead-in, ramp or lead-out) at ``count`` path times over its length.
+
+        Returns the velocity and acceleration, each (count, 3), as stamped (and time-scaled).
+        """
+        body = self._body
+        _, vel, acc = body.many(np.linspace(0.0, body.length, max(2, count)))
+        return vel, acc
+
     def time_of(self, path_time: np.ndarray | float) -> np.ndarray:
         """Invert ``sigma``: the times [s] at which the reference passes the given path times."""
         return self._map.time_of(np.asarray(path_time, dtype=float))
