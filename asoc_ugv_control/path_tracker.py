@@ -229,7 +229,7 @@ class PathTracker:
         planned = plan(
             poses, stamps, limits=cfg.limits(), kind=kind, infeasible=cfg.infeasible_path,
             nominal_speed=cfg.nominal_speed, nominal_yaw_rate=cfg.nominal_yaw_rate, corner=cfg.corner,
-            first_due=float(stamps[0]) if kind != "untimed" else 0.0, start_velocity=velocity,
+            first_due=float(stamps[0]) if kind != "untimed" else 0.0, start_velocity=velocity, start_pose=pose,
         )
         events.extend(Event(logging.WARNING, text) for text in planned.warnings)
         traj = planned.trajectory

@@ -171,6 +171,7 @@ def plan(
     corner: CornerMode = "blend",
     first_due: float = 0.0,
     start_velocity: np.ndarray | Sequence[float] | None = None,
+    start_pose: np.ndarray | Sequence[float] | None = None,
 ) -> Plan:
     """Build the trajectory of a path within ``limits``, time-scaled if it exceeds them.
 
@@ -189,7 +190,7 @@ def plan(
             poses, stamps, nominal_speed=nominal_speed, nominal_yaw_rate=nominal_yaw_rate, corner=corner,
             max_accel=limits.max_accel, max_yaw_accel=limits.max_yaw_accel, max_speed=limits.max_speed,
             max_yaw_rate=limits.max_yaw_rate, first_due=first_due, start_velocity=start_velocity,
-            time_scale=scale,
+            start_pose=start_pose, time_scale=scale,
         )
 
     traj = build(1.0)

@@ -52,14 +52,16 @@ Sampled curves and corners (``"blend"``)
 
 Preemption: a moving start
     ``start_velocity`` (the vehicle's velocity when the path is taken) makes the
-    reference start at the first pose *with that velocity*: a quintic lead-in
-    from ``(first pose, start_velocity, 0)`` at ``t = 0`` joins the path at the
+    reference start where the vehicle is (``start_pose``, default the first
+    pose) *with that velocity*: a quintic lead-in from ``(start_pose,
+    start_velocity, 0)`` at ``t = 0`` joins the path at the
     earliest trajectory time (not before ``first_due``) at which it keeps the
     limits, on schedule (the path before the join is skipped); untimed paths
     are then run without their start ramp. Across a right-angle switch at speed
     ``v`` the lead-in leaves the new path's line by at least ``v^2 / (2
     max_accel)`` (the distance needed to stop the old velocity); the quintic
-    takes about 1.5 times that.
+    takes about 2.3 times that, and catches up with the new path's schedule
+    (up to about 1.6 times its speed, within ``max_speed``).
 
 Limits
     Lead-ins, lead-outs, ramps and blends keep ``max_accel`` [m/s^2],
@@ -242,13 +244,14 @@ def _start_ramp(v0: np.ndarray, lim: Limits4) -> float:
 
 
 def _lead_in_timed(
-    body: Polyline | SplineBody, first_due: float, start_v: np.ndarray | None, lim: Limits4,
+    body: Polyline | SplineBody, first_due: float, start_v: np.ndarray | None, here: np.ndarray | None,
+    lim: Limits4,
 ) -> tuple[TimedMap, Quintic | None, float]:
     """Time map, lead-in and lateness [s] of a timed ``"blend"`` path (see the module docstring)."""
     (p0, v0, a0), _ = body.end_states()
     zero = np.zeros(3)
     if start_v is not None and _moving(start_v):  # preemption: join the path on schedule
-        start = (p0, start_v, zero)
+        start = (p0 if here is None else here, start_v, zero)
         tmap = TimedMap(first_due, body.length)
         t_join, end = shortest_join(start, lambda t: _chain(tmap, body, t), lim, t_min=max(first_due, 0.0))
         return tmap, Quintic(0.0, t_join, start, end), 0.0
@@ -275,7 +278,7 @@ def _lead_out(body: Polyline | SplineBody, t_end: float, lim: Limits4) -> Quinti
 
 def _build(
     p: np.ndarray, s: np.ndarray | None, *, corner: CornerMode, nominal: tuple[float, float], lim: Limits4,
-    first_due: float, start_v: np.ndarray | None, scale: float,
+    first_due: float, start_v: np.ndarray | None, here: np.ndarray | None, scale: float,
 ) -> Trajectory:
     """Make the trajectory of validated poses (yaw unwrapped) and stamps; see :meth:`Trajectory.from_poses`."""
     n = p.shape[0]
@@ -299,7 +302,7 @@ def _build(
     lateness = 0.0
     if timed:
         if blend:
-            tmap, lead_in, lateness = _lead_in_timed(body, first_due, start_v, lim)
+            tmap, lead_in, lateness = _lead_in_timed(body, first_due, start_v, here, lim)
             if lead_in is None or lead_in.t1 < tmap.end:
                 lead_out = _lead_out(body, tmap.end, lim)
         else:  # impulse: the velocity jumps at the first stamp; a late path is shifted
@@ -313,7 +316,7 @@ def _build(
     moving = blend and start_v is not None and _moving(start_v) and body.length > 0.0
     rate = RateProfile(body.length, ramp, start_ramp=not moving)
     if moving:
-        start = (p[0], start_v, np.zeros(3))
+        start = (p[0] if here is None else here, start_v, np.zeros(3))
         t_join, end = shortest_join(start, lambda tt: _chain(rate, body, tt), lim)
         lead_in = Quintic(0.0, t_join, start, end)
     return Trajectory(body, rate, corner=corner, timed_by_stamps=False, lead_in=lead_in, ramp=ramp,
@@ -399,6 +402,7 @@ class Trajectory:
         max_yaw_rate: float = math.inf,
         first_due: float = 0.0,
         start_velocity: np.ndarray | Sequence[float] | None = None,
+        start_pose: np.ndarray | Sequence[float] | None = None,
         time_scale: float = 1.0,
     ) -> Trajectory:
         """Build a trajectory through ``poses``.
@@ -425,6 +429,9 @@ class Trajectory:
         start_velocity : array_like (3,), optional
             ``Xdot [m/s], Ydot [m/s], phidot [rad/s]`` of the vehicle when the path
             is taken (preemption); None: at rest.
+        start_pose : array_like (3,), optional
+            The vehicle's pose then: a moving start's lead-in leaves from it
+            (default: the first pose; unused at rest).
         time_scale : float
             Uniform slow-down factor ``f >= 1`` of the path, see the module docstring.
 
@@ -452,8 +459,14 @@ class Trajectory:
                 raise TrajectoryError(f"start_velocity must be 3 finite numbers, got {start_velocity!r}")
         p, s = _validate(poses, stamps)
         p[:, 2] = np.unwrap(p[:, 2])
+        here = None
+        if start_pose is not None:
+            here = np.array(start_pose, dtype=float).reshape(-1)
+            if here.shape != (3,) or not np.isfinite(here).all():
+                raise TrajectoryError(f"start_pose must be 3 finite numbers, got {start_pose!r}")
+            here[2] = p[0, 2] + (here[2] - p[0, 2] + math.pi) % (2.0 * math.pi) - math.pi  # the short way
         return _build(p, s, corner=corner, nominal=nominal, lim=lim, first_due=float(first_due),
-                      start_v=start_v, scale=f)
+                      start_v=start_v, here=here, scale=f)
 
     # -- properties -----------------------------------------------------------------------------
 

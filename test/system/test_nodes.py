@@ -49,6 +49,7 @@ from std_srvs.srv import Trigger
 from asoc_ugv_control.controllers import InverseDynamicsController
 from asoc_ugv_control.send_path import timed_stamps
 from asoc_ugv_control.shapes import make_path
+from asoc_ugv_control.timing import Limits, plan
 from asoc_ugv_control.trajectory import Trajectory
 from asoc_ugv_sim.conversions import path_to_poses, poses_to_path, quaternion_to_yaw, yaw_to_quaternion
 from asoc_ugv_sim.model import AsocModel, wrap_angle
@@ -252,7 +253,10 @@ def step_trajectory() -> Trajectory:
     stamps = timed_stamps(poses, STEP["speed"], 1.0)
     msg = poses_to_path(poses, stamps, "odom", 1_234_567_890_123, Path, PoseStamped)
     poses, stamps = path_to_poses(msg)
-    return Trajectory.from_poses(poses, stamps, corner="blend", max_accel=4.0, max_yaw_accel=4.0)
+    # send_path stamps on the wall clock, far from the lock-step sim time: relative stamps, due from t = 0;
+    # the controller's limits (max_speed, max_yaw_rate defaults) may time-scale the path.
+    limits = Limits(max_speed=5.0, max_accel=4.0, max_yaw_rate=10.0, max_yaw_accel=4.0)
+    return plan(poses, stamps, limits=limits, corner="blend").trajectory
 
 
 def offline_run(t_end: float) -> np.ndarray:

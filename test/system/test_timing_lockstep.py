@@ -110,11 +110,13 @@ def _check_circle_and_switch(odom: list[Any], err: list[Any], lateness: float) -
     rms = float(np.sqrt(np.mean((a[on, 1] - want[:, 0]) ** 2 + (a[on, 2] - want[:, 1]) ** 2)))
     assert rms < 5e-3, f"circle tracked with {rms * 1e3:.2f} mm RMS against its stamps"
     # Through the switch (1 s before to 3 s after): the new reference starts at the vehicle's pose and
-    # velocity, so no step of error: bound 20 mm, 20 times below the 0.4-0.6 m a restart from rest left
-    # at this speed, and above the few mm the ID law leaves while the lead-in's acceleration sets in.
+    # velocity, so no step of error. Measured about 1 mm (the ID law's lag while the lead-in's acceleration
+    # sets in, the old circle's 0.96 m/s^2 dropping to 0); bound 10 mm: 40 times below the 0.4-0.6 m a
+    # restart from rest left at this speed, and 5 times below the 5 cm start_tolerance a reference starting
+    # at the path's first pose instead of the vehicle could leave.
     near = (e[:, 0] > t_switch - 1.0) & (e[:, 0] < t_switch + 3.0)
     assert near.sum() > 100
-    assert float(e[near, 1].max()) < 0.02, f"max error {e[near, 1].max() * 1e3:.1f} mm through the switch"
+    assert float(e[near, 1].max()) < 0.01, f"max error {e[near, 1].max() * 1e3:.1f} mm through the switch"
 
 
 def _switch_time(a: np.ndarray) -> float:
