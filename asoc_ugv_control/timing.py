@@ -21,11 +21,13 @@ Limits and time scaling (:func:`plan`)
     trajectory, samples its peaks (speeds and accelerations over the path
     itself, between its first and last pose; untimed paths: speeds only,
     their ramps and blends are at ``max_accel`` by construction; torques over
-    the whole trajectory) and, if a limit is exceeded by more than 0.1 %,
-    rebuilds it slowed uniformly by the factor ``f`` that meets them all:
-    speeds scale with ``1 / f``, accelerations (and, for this model without
-    friction, torques) with ``1 / f^2``, so ``f = max(v / v_max, w / w_max,
-    sqrt(a / a_max), sqrt(dw / dw_max), sqrt(tau / tau_max))``. The torque
+    the same part of the trajectory) and, if a limit is exceeded by more than
+    0.1 %, rebuilds it with the path slowed uniformly by the factor ``f`` that
+    meets them all: its speeds scale with ``1 / f``, its accelerations (and,
+    for this model without friction, torques) with ``1 / f^2``, so ``f =
+    max(v / v_max, w / w_max, sqrt(a / a_max), sqrt(dw / dw_max), sqrt(tau /
+    tau_max))``. Lead-ins and lead-outs keep ``max_accel`` whatever ``f``: a
+    ``max_accel`` the torque limit cannot give is the user's to lower. The torque
     is checked again after scaling (the caster headings change with the
     timing) and ``f`` raised until it keeps the limit. It is never silent: a
     warning names the factor and the limit; with ``infeasible="reject"`` the
@@ -117,16 +119,18 @@ def due_times(stamps: np.ndarray, now: float) -> tuple[np.ndarray, str]:
 
 
 def _torque_peak(traj: Trajectory, model: AsocModel) -> float:
-    """Largest |wheel torque| [N m] of the inverse dynamics along the whole trajectory."""
+    """Largest |wheel torque| [N m] of the inverse dynamics along the path (headings integrated from t = 0)."""
     t = np.linspace(0.0, traj.duration, int(min(_MAX_SAMPLES, max(2, math.ceil(traj.duration / _DT) + 1))))
     pos, vel, acc = traj.sample_many(t)
     x = model.initial_state(pos[0], vel[0], caster_headings=pos[0, 2])  # swivel 0
     pose, velocity, alpha, _ = model.split(x)
+    lo, hi = traj.stamped_window
     peak = 0.0
     for k in range(t.shape[0]):
         pose[:] = pos[k]
         velocity[:] = vel[k]
-        peak = max(peak, float(np.max(np.abs(model.inverse_dynamics(x, acc[k])))))
+        if lo <= t[k] <= hi:
+            peak = max(peak, float(np.max(np.abs(model.inverse_dynamics(x, acc[k])))))
         if k + 1 < t.shape[0]:
             alpha_dot, _ = model.caster_rates(x)
             alpha += alpha_dot * (t[k + 1] - t[k])

@@ -66,11 +66,11 @@ Preemption: a moving start
 Limits
     Lead-ins, lead-outs, ramps and blends keep ``max_accel`` [m/s^2],
     ``max_yaw_accel`` [rad/s^2], ``max_speed`` [m/s] and ``max_yaw_rate``
-    [rad/s]. ``time_scale`` ``f >= 1`` slows the whole trajectory uniformly:
-    the path's durations are multiplied by ``f`` (stamps: from the first, which
-    stays due at ``first_due``) and the limits used for its lead-ins, ramps and
-    blends divided by ``f`` (rates) and ``f^2`` (accelerations), so that every
-    speed scales by ``1 / f`` and every acceleration by ``1 / f^2``.
+    [rad/s]. ``time_scale`` ``f >= 1`` slows the path itself uniformly: its
+    durations are multiplied by ``f`` (stamps: from the first, which stays due
+    at ``first_due``), so that its speeds scale by ``1 / f`` and its
+    accelerations by ``1 / f^2``; the lead-ins, ramps and blends are then
+    planned for the slowed path within the same limits.
     :func:`asoc_ugv_control.timing.plan` chooses ``f`` from the limits.
 
 Corners (velocity discontinuities of a polyline), two modes
@@ -446,10 +446,10 @@ class Trajectory:
         nominal = (_positive("nominal_speed", nominal_speed, "m/s"),
                    _positive("nominal_yaw_rate", nominal_yaw_rate, "rad/s"))
         f = _positive("time_scale", time_scale, "-")
-        lim = (_positive("max_speed", max_speed, "m/s", allow_inf=True) / f,
-               _positive("max_accel", max_accel, "m/s^2") / f**2,
-               _positive("max_yaw_rate", max_yaw_rate, "rad/s", allow_inf=True) / f,
-               _positive("max_yaw_accel", max_yaw_accel, "rad/s^2") / f**2)
+        lim = (_positive("max_speed", max_speed, "m/s", allow_inf=True),
+               _positive("max_accel", max_accel, "m/s^2"),
+               _positive("max_yaw_rate", max_yaw_rate, "rad/s", allow_inf=True),
+               _positive("max_yaw_accel", max_yaw_accel, "rad/s^2"))
         if not math.isfinite(first_due):
             raise TrajectoryError(f"first_due [s] must be finite, got {first_due!r}")
         start_v = None

@@ -45,7 +45,7 @@ def test_spline_through_circle_samples_reproduces_its_acceleration() -> None:
     assert traj.smooth
     lo, hi = traj.stamped_window
     tt = np.linspace(lo + 0.5, hi - 0.5, 5001)  # away from the not-a-knot ends
-    pos, vel, acc = traj.sample_many(tt)
+    _, vel, acc = traj.sample_many(tt)
     a = np.hypot(acc[:, 0], acc[:, 1])
     np.testing.assert_allclose(a, V**2 / R, rtol=0.01)  # |a| = v^2 / R within 1 %
     np.testing.assert_allclose(np.hypot(vel[:, 0], vel[:, 1]), V, rtol=1e-4)
@@ -63,7 +63,7 @@ def test_future_first_stamp_lead_in_then_every_pose_exactly_at_its_stamp() -> No
     pos, _, _ = traj.sample_many(10.0 + t)
     np.testing.assert_allclose(pos, poses, atol=1e-12)  # reference at stamp k equals pose k
     # lead-in keeps the acceleration limit (max_accel 1, max_yaw_accel 2) and is continuous with the spline
-    _, vel, acc = traj.sample_many(np.linspace(0.0, 10.0, 20001))
+    _, _, acc = traj.sample_many(np.linspace(0.0, 10.0, 20001))
     assert np.max(np.hypot(acc[:, 0], acc[:, 1])) <= 1.0 + 1e-6
     assert np.max(np.abs(acc[:, 2])) <= 2.0 + 1e-6
     np.testing.assert_allclose(traj.sample(10.0 - 1e-9).velocity, traj.sample(10.0).velocity, atol=1e-6)
@@ -103,7 +103,7 @@ def test_preemption_keeps_the_vehicle_velocity_and_joins_the_new_path() -> None:
         np.testing.assert_allclose(ref.position, [0.0, 0.0, 0.0])
         np.testing.assert_allclose(ref.velocity, v0)  # no step of velocity error at the switch
         tt = np.linspace(0.0, traj.duration, 20001)
-        pos, vel, acc = traj.sample_many(tt)
+        pos, _, acc = traj.sample_many(tt)
         assert np.max(np.hypot(acc[:, 0], acc[:, 1])) <= 1.0 + 1e-6
         excursion = np.max(pos[:, 0])
         assert excursion >= 1.5**2 / 2.0 - 1e-9  # at least v^2 / (2 a_max) to stop the old velocity
@@ -125,10 +125,13 @@ def test_time_scaling_meets_every_limit_and_says_so() -> None:
     lim = Limits(max_speed=2.0, max_accel=1.0, max_yaw_rate=1.0, max_yaw_accel=2.0, torque_limit=5.0, model=model)
     planned = plan(poses, fast, limits=lim, first_due=30.0)
     traj = planned.trajectory
-    assert traj.time_scale > 20.0
+    assert traj.time_scale >= math.sqrt(V**2 / R * 400.0)  # 20 times too fast: the accel 0.72 x 400 sets it
     assert any(f"time-scaled x{traj.time_scale:.2f}" in w for w in planned.warnings)
     pk = peaks(traj, lim)
-    assert pk.speed <= 2.0 and pk.accel <= 1.0 and pk.yaw_rate <= 1.0 and pk.yaw_accel <= 2.0
+    assert pk.speed <= 2.0
+    assert pk.accel <= 1.0
+    assert pk.yaw_rate <= 1.0
+    assert pk.yaw_accel <= 2.0
     assert pk.torque <= 5.0
     with pytest.raises(InfeasiblePathError, match="needs a time scale"):
         plan(poses, fast, limits=lim, infeasible="reject")
