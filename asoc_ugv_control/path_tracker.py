@@ -64,13 +64,14 @@ import math
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from asoc_ugv_sim.model import wrap_angle
 
 from .stop import StopProfile
+from .timing import InfeasibleMode, Limits, due_times, plan
 from .trajectory import CornerMode, Reference, Trajectory, TrajectoryError
 
 __all__ = [
@@ -121,6 +122,16 @@ class TrackerConfig:
     movement_time_allowance: float = 10.0  # [s] ... within this time (math.inf: no check)
     max_coordinate: float = 1e5  # [m] largest |x|, |y| of a path
     max_path_duration: float = 86_400.0  # [s] longest path (stamps or built trajectory)
+    max_speed: float = math.inf  # [m/s] limits of the reference (asoc_ugv_control.timing)
+    max_yaw_rate: float = math.inf  # [rad/s]
+    torque_limit: float = math.inf  # [N m] per wheel, checked on torque_model
+    infeasible_path: InfeasibleMode = "scale"  # a path over the limits: time-scaled, or rejected
+    torque_model: Any = field(default=None, compare=False, repr=False)  # AsocModel for the torque check
+
+    def limits(self) -> Limits:
+        """Return the limits of the reference."""
+        return Limits(max_speed=self.max_speed, max_accel=self.max_accel, max_yaw_rate=self.max_yaw_rate,
+                      max_yaw_accel=self.max_yaw_accel, torque_limit=self.torque_limit, model=self.torque_model)
 
 
 @dataclass
@@ -257,6 +268,7 @@ class PathTracker:
         self._stop_t0_ns = 0  # [ns] when the stop began
         self._restop: str | None = None  # abort with this reason at the next valid tick (the state was lost)
         self._t0_ns = 0  # [ns] when the trajectory started
+        self._last_tick_ns = 0  # [ns] time of the last update (absolute stamps of paths built off the tick)
         self._complete = False
         self._progress = ProgressChecker(config.required_movement_radius, config.movement_time_allowance)
         self._status = IDLE
@@ -306,18 +318,27 @@ class PathTracker:
         """Why a decoded path is rejected under this configuration (:func:`check_path`), or None."""
         return check_path(poses, stamps, self.config.max_coordinate, self.config.max_path_duration)
 
-    def build(self, poses: np.ndarray, stamps: np.ndarray, pose: np.ndarray) -> tuple[Trajectory, list[Event]]:
+    def build(self, poses: np.ndarray, stamps: np.ndarray, pose: np.ndarray, velocity: np.ndarray | None = None,
+              now_ns: int | None = None) -> tuple[Trajectory, list[Event]]:
         """Build the trajectory of a path for a vehicle at ``pose`` (prepended if away from the start).
 
         Reads only the configuration, so a worker thread may call it.
+        ``velocity`` (3,): the vehicle's inertial velocity (a preemption at speed
+        starts the reference with it); ``now_ns`` [ns]: the time the path is
+        taken (absolute stamps are due relative to it; the trajectory starts
+        there). Without it (the worker thread) the last tick's time resolves
+        absolute stamps and the trajectory starts when installed.
 
         Raises
         ------
         TrajectoryError
-            If the poses or stamps cannot make a trajectory, or it lasts beyond ``max_path_duration``.
+            If the poses or stamps cannot make a trajectory, it lasts beyond ``max_path_duration``,
+            or it exceeds the limits with ``infeasible_path`` "reject".
         """
         cfg = self.config
         events = []
+        now = (self._last_tick_ns if now_ns is None else now_ns) * 1e-9  # [s]
+        stamps, kind = due_times(stamps, now)
         first = poses[0]
         dist = math.hypot(pose[0] - first[0], pose[1] - first[1])
         dyaw = float(wrap_angle(pose[2] - first[2]))
@@ -328,10 +349,14 @@ class PathTracker:
             stamps = np.concatenate(([stamps[0] - lead], stamps))
             events.append(Event(logging.INFO, f"vehicle {dist:.3f} m, {dyaw:.3f} rad from the path's start: "
                                               "prepending the current pose"))
-        traj = Trajectory.from_poses(
-            poses, stamps, nominal_speed=cfg.nominal_speed, nominal_yaw_rate=cfg.nominal_yaw_rate,
-            corner=cfg.corner, max_accel=cfg.max_accel, max_yaw_accel=cfg.max_yaw_accel,
+        planned = plan(
+            poses, stamps, limits=cfg.limits(), kind=kind, infeasible=cfg.infeasible_path,
+            nominal_speed=cfg.nominal_speed, nominal_yaw_rate=cfg.nominal_yaw_rate, corner=cfg.corner,
+            first_due=float(stamps[0]) if kind != "untimed" else 0.0, start_velocity=velocity, start_pose=pose,
         )
+        events.extend(Event(logging.WARNING, text) for text in planned.warnings)
+        traj = planned.trajectory
+        traj.origin_ns = now_ns
         if not traj.duration <= cfg.max_path_duration:  # also NaN
             raise TrajectoryError(f"path duration {traj.duration:.6g} s > max_path_duration "
                                   f"{cfg.max_path_duration:g} s")
@@ -384,6 +409,7 @@ class PathTracker:
             default at rest).
         """
         out = Output()
+        self._last_tick_ns = now_ns
         velocity = np.zeros(3) if velocity is None else velocity
         if self._status == STALE:
             self._set_status(self._base_status, out)
@@ -483,7 +509,7 @@ class PathTracker:
             out.events.append(Event(logging.INFO, f"holding x {rest[0]:.3f} m, y {rest[1]:.3f} m"))
             return
         try:
-            traj, events = self.build(poses, stamps, pose)
+            traj, events = self.build(poses, stamps, pose, velocity, now_ns)
         except TrajectoryError as exc:
             out.events.append(Event(logging.ERROR, f"path rejected: {exc}"))
             self._set_status(REJECTED + str(exc), out)
@@ -494,7 +520,7 @@ class PathTracker:
     def _install(self, traj: Trajectory, now_ns: int, out: Output, pose: np.ndarray | None = None) -> None:
         self._trajectory = traj
         self._stop = None
-        self._t0_ns = now_ns
+        self._t0_ns = now_ns if traj.origin_ns is None else traj.origin_ns
         self._complete = False
         start = traj.sample(0.0).position
         self._progress.start(now_ns, start if pose is None else pose, start)
@@ -502,6 +528,8 @@ class PathTracker:
         self._set_status(TRACKING, out)
         out.started = True
         timing = "timed by stamps" if traj.timed_by_stamps else f"at {self.config.nominal_speed:g} m/s"
+        if traj.time_scale != 1.0:
+            timing += f", time-scaled x{traj.time_scale:.2f} to the limits"
         out.events.append(Event(logging.INFO, f"tracking {len(traj)} poses over {traj.duration:.2f} s "
                                               f"({timing}, corners {traj.corner})"))
 
