@@ -7,7 +7,10 @@ as it is. Where an error is also a builtin (``FileExistsError``, ``KeyError``,
 
 from __future__ import annotations
 
+from typing import Any
+
 __all__ = [
+    "BagCorruptError",
     "BagEmptyError",
     "BagError",
     "BagExistsError",
@@ -38,6 +41,26 @@ class BagEmptyError(BagError):
 
 class NotAnMcapError(BagError):
     """The storage file is not MCAP (wrong magic), or the bag is not a rosbag2 MCAP bag."""
+
+
+class BagCorruptError(BagError):
+    """The storage file is damaged inside: a chunk, the data section or the summary fails its check.
+
+    The message names each damaged part (its byte offset, its topics and time range where
+    known); ``damage`` holds them (:class:`~asoc_ugv_sim.bag.integrity.Damage`), and
+    ``offset``, ``topics``, ``start_ns`` and ``end_ns`` are those of the first one.
+    Readers skip damaged chunks only when asked (``skip_damaged``); ``recorder --recover``
+    rewrites the bag without them.
+    """
+
+    def __init__(self, message: str, damage: tuple[Any, ...] = ()) -> None:
+        super().__init__(message)
+        self.damage = tuple(damage)
+        first = self.damage[0] if self.damage else None
+        self.offset: int | None = first.offset if first else None  # [bytes] in the storage file
+        self.topics: tuple[str, ...] = first.topics if first else ()
+        self.start_ns: int | None = first.start_ns if first else None  # log time of its first message
+        self.end_ns: int | None = first.end_ns if first else None  # log time of its last message
 
 
 class BagTruncatedError(BagError):
