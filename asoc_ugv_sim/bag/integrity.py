@@ -20,6 +20,7 @@ file still says them, its topics, its time range and the messages lost with it.
 from __future__ import annotations
 
 import dataclasses
+import io
 import struct
 import zlib
 from collections.abc import Mapping
@@ -30,9 +31,10 @@ from typing import Any, BinaryIO
 
 import lz4.frame
 import zstandard
+from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.reader import SeekingReader
-from mcap.records import Channel, Chunk, ChunkIndex, McapRecord
+from mcap.records import Channel, Chunk, ChunkIndex, McapRecord, Metadata
 from mcap.stream_reader import breakup_chunk
 
 __all__ = [
@@ -47,6 +49,7 @@ __all__ = [
     "message_index_counts",
     "parse_chunk",
     "read_chunk_at",
+    "read_metadata_at",
 ]
 
 _MAGIC_SIZE = 8
@@ -269,6 +272,22 @@ def read_chunk_at(f: BinaryIO, index: ChunkIndex) -> Chunk:
     if chunk.compression != index.compression:
         raise ChunkError(f"compression {chunk.compression!r} differs from the chunk index's {index.compression!r}")
     return chunk
+
+
+def read_metadata_at(f: BinaryIO, offset: int, length: int) -> Metadata:
+    """Read the metadata record of ``length`` bytes at ``offset`` (from the metadata index).
+
+    Raises
+    ------
+    ValueError, mcap.exceptions.EndOfFile
+        No metadata record there, or it does not parse.
+    """
+    f.seek(offset)
+    buf = f.read(length)
+    if len(buf) < length or length < _HEAD_SIZE or buf[0] != Opcode.METADATA:
+        msg = f"no metadata record at byte {offset}"
+        raise ValueError(msg)
+    return Metadata.read(ReadDataStream(io.BytesIO(buf[_HEAD_SIZE:])))
 
 
 # ---------------------------------------------------------------------------- a complete file

@@ -15,21 +15,27 @@ them) and the counts, times and messages are those of the intact chunks.
 from __future__ import annotations
 
 import heapq
-import io
 import os
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from mcap.data_stream import ReadDataStream
-from mcap.opcode import Opcode
 from mcap.reader import SeekingReader
 from mcap.records import Channel, ChunkIndex, Message, Metadata, Schema
 from rosbags.rosbag2.metadata import parse_qos
 
 from .errors import BagCorruptError, BagError, BagNotFoundError, BagTopicError, BagTruncatedError, NotAnMcapError
-from .integrity import ChunkError, Damage, FileCheck, check_complete, chunk_payload, chunk_records, describe_damage
+from .integrity import (
+    ChunkError,
+    Damage,
+    FileCheck,
+    check_complete,
+    chunk_payload,
+    chunk_records,
+    describe_damage,
+    read_metadata_at,
+)
 from .integrity import read_chunk_at as _read_chunk_at
 from .metadata import METADATA_NAME, TopicInfo, read_metadata_yaml, register_msgdef, typestore, with_count
 from .storage_mcap import McapScan, check_magic, has_footer, scan_records
@@ -212,7 +218,7 @@ class BagReader:
         with path.open("rb") as f:
             for index in check.summary.metadata_indexes:
                 try:
-                    out.append(_read_metadata(f, index.offset, index.length))
+                    out.append(read_metadata_at(f, index.offset, index.length))
                 except Exception as exc:  # noqa: BLE001  (any parse error of a damaged record)
                     self.damage.append(Damage(path.name, index.offset, index.length, "metadata record",
                                               f"metadata record {index.name!r} does not parse ({exc})",
@@ -400,12 +406,3 @@ def _chunk_messages(path: Path, chunks: list[ChunkIndex], keep: Any) -> Iterator
             if heap:
                 yield heapq.heappop(heap)[2]
 
-
-def _read_metadata(f: Any, offset: int, length: int) -> Metadata:
-    """Read the metadata record of ``length`` bytes at ``offset`` (from the metadata index)."""
-    f.seek(offset)
-    buf = f.read(length)
-    if len(buf) < length or buf[0] != Opcode.METADATA:
-        msg = "not a metadata record"
-        raise ValueError(msg)
-    return Metadata.read(ReadDataStream(io.BytesIO(buf[9:])))

@@ -1,22 +1,35 @@
-"""Rewrite a bag whose writer was killed as a complete bag: :func:`recover_bag`.
+"""Rewrite a bag whose writer was killed, or whose file is damaged, as a complete bag: :func:`recover_bag`.
 
 A killed recorder leaves an MCAP file without summary and footer, and a metadata.yaml
-that says ``recording``. Every complete record of the file is copied, in order, into a
-new file; the truncated original is kept beside it.
+that says ``recording``; a damaged file fails a CRC (see :mod:`.integrity`). Every intact
+record of the file is copied, in order, into a new file, and what was dropped is reported
+(each damaged chunk with its topics, time range and message count where known); the
+original is kept beside it.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import yaml
+from mcap.records import Message
 from mcap.writer import Writer
 from rosbags.rosbag2.metadata import parse_qos
 
 from .errors import BagError, BagExistsError
+from .integrity import (
+    Damage,
+    check_complete,
+    chunk_payload,
+    chunk_records,
+    describe_damage,
+    read_chunk_at,
+    read_metadata_at,
+)
 from .metadata import (
     METADATA_NAME,
     STATE_KEY,
@@ -27,7 +40,15 @@ from .metadata import (
     write_metadata_yaml,
 )
 from .reader import BagReader
-from .storage_mcap import COMPRESSION_TYPES, DEFAULT_CHUNK_SIZE, Compression, McapScan, scan_records
+from .storage_mcap import (
+    COMPRESSION_TYPES,
+    DEFAULT_CHUNK_SIZE,
+    Compression,
+    McapScan,
+    check_magic,
+    has_footer,
+    scan_records,
+)
 
 __all__ = ["RecoveryReport", "recover_bag"]
 
@@ -37,52 +58,65 @@ class RecoveryReport:
     """What :func:`recover_bag` did."""
 
     bag: Path
-    recovered: bool  # False if the bag was complete already
+    recovered: bool  # False if the bag was complete and intact already
     message_count: int  # messages in the recovered bag
     topics: dict[str, int]  # messages per topic
-    dropped_bytes: int  # bytes after the last complete record (the partial chunk)
-    backup: Path | None  # the original, truncated file (kept)
-    reason: str  # why the original was incomplete
+    dropped_bytes: int  # bytes after the last complete record (the partial chunk of a killed writer)
+    backup: Path | None  # the original file (kept)
+    reason: str  # why the original was incomplete or damaged
+    damage: tuple[Damage, ...] = ()  # damaged chunks and regions left out
+    start_ns: int = 0  # first receive time of the recovered bag [ns] (the base of Damage.describe)
+
+    @property
+    def dropped_messages(self) -> int | None:
+        """Messages lost with the damaged chunks (None if a damaged part does not say)."""
+        counts = [d.message_count for d in self.damage]
+        return None if None in counts else sum(counts)  # type: ignore[arg-type]
 
 
 def recover_bag(path: str | os.PathLike[str]) -> RecoveryReport:
-    """Rewrite a bag whose writer was killed as a complete bag (summary, footer, metadata.yaml).
+    """Rewrite a truncated or damaged bag as a complete bag (summary, footer, metadata.yaml).
 
-    Every complete record of the truncated file is copied, in order, into a new MCAP file
-    with the same chunk compression; the bytes of the partial last chunk are reported and
-    dropped. The truncated original is kept beside it as ``<name>.mcap.truncated``.
+    Every intact record is copied, in order, into a new MCAP file with the same chunk
+    compression: a damaged chunk is left out (its topics, time range and message count are
+    reported in ``damage``), and the bytes of a killed writer's partial last chunk are reported
+    and dropped. The original is kept beside it as ``<name>.mcap.truncated`` (no footer) or
+    ``<name>.mcap.damaged``.
 
     Raises
     ------
     BagNotFoundError, BagEmptyError, NotAnMcapError
         As the reader.
     BagExistsError
-        A ``.truncated`` backup exists already (recovered before?).
+        A ``.truncated`` (``.damaged``) backup exists already (recovered before?).
     BagError
         The bag has more than one storage file.
     """
     bag = Path(path)
-    with BagReader(bag, allow_truncated=True) as reader:
-        if reader.complete:
+    with BagReader(bag, allow_truncated=True, skip_damaged=True) as reader:
+        if reader.complete and not reader.damage:
             return RecoveryReport(bag, False, reader.message_count, _counts(reader), 0, None, "")
         files = list(reader.files)
         custom = dict(reader.custom_data) or dict(reader.metadata.get(METADATA_NAME, {}))
-        reason = reader.truncation
+        damage = tuple(reader.damage)
+        reason = "; ".join(x for x in (reader.truncation, damage and describe_damage(damage, reader.start_ns)) if x)
+        truncated = not reader.complete
     if len(files) != 1:
         msg = f"{bag}: recovery handles bags with one storage file, this one has {len(files)}"
         raise BagError(msg)
     src = files[0]
-    backup = src.with_name(src.name + ".truncated")
+    backup = src.with_name(src.name + (".truncated" if truncated else ".damaged"))
     if backup.exists():
         msg = f"{backup} exists already; not overwriting it"
         raise BagExistsError(msg)
-    scan = scan_records(src)
+    scan = _intact_records(src)
     compression: Compression = "none"
     if scan.chunks and scan.chunks[0].compression in ("lz4", "zstd"):
         compression = scan.chunks[0].compression  # type: ignore[assignment]
     tmp = src.with_name(src.name + ".recovering")
     with tmp.open("xb") as stream:
-        writer = Writer(stream, chunk_size=DEFAULT_CHUNK_SIZE, compression=COMPRESSION_TYPES[compression])
+        writer = Writer(stream, chunk_size=DEFAULT_CHUNK_SIZE, compression=COMPRESSION_TYPES[compression],
+                        enable_data_crcs=True)
         writer.start(profile="ros2", library=f"asoc_ugv-{software_version()} (recovered)")
         topics, start_ns, end_ns = _copy_records(writer, scan)
         counts = {t.name: t.message_count for t in topics}
@@ -98,6 +132,7 @@ def recover_bag(path: str | os.PathLike[str]) -> RecoveryReport:
                 STATE_KEY: "recovered",
                 "asoc_ugv.recovered_at_ns": str(time.time_ns()),
                 "asoc_ugv.recovery_dropped_bytes": str(src.stat().st_size - scan.good_end),
+                **({"asoc_ugv.recovery_dropped_chunks": str(len(damage))} if damage else {}),
             },
         )
         inner = yaml.safe_dump(meta_dict["rosbag2_bagfile_information"], default_flow_style=False, sort_keys=False)
@@ -109,7 +144,27 @@ def recover_bag(path: str | os.PathLike[str]) -> RecoveryReport:
     src.replace(backup)
     tmp.replace(src)
     write_metadata_yaml(src.parent if src.parent != src else bag, meta_dict)
-    return RecoveryReport(bag, True, total, counts, dropped, backup, reason)
+    return RecoveryReport(bag, True, total, counts, dropped, backup, reason, damage, start_ns if total else 0)
+
+
+def _intact_records(src: Path) -> McapScan:
+    """Read the intact records of a storage file: through its summary if that is intact, else by a scan."""
+    size = check_magic(src)
+    check = check_complete(src, size) if has_footer(src, size) else None
+    if check is None or check.summary is None:
+        return scan_records(src)
+    summary = check.summary
+    out = McapScan(schemas=dict(summary.schemas), channels=dict(summary.channels))
+    with src.open("rb") as f:
+        for index in summary.metadata_indexes:
+            with contextlib.suppress(Exception):  # a damaged metadata record is left out
+                out.metadata.append(read_metadata_at(f, index.offset, index.length))
+        for index in sorted(check.good_chunks, key=lambda c: c.chunk_start_offset):
+            chunk = read_chunk_at(f, index)
+            out.chunks.append(chunk)
+            out.messages += [r for r in chunk_records(chunk, chunk_payload(chunk)) if isinstance(r, Message)]
+    out.good_end = size
+    return out
 
 
 def _copy_records(writer: Writer, scan: McapScan) -> tuple[list[TopicInfo], int, int]:

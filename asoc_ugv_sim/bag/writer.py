@@ -142,6 +142,7 @@ class BagWriter:
                 self._stream,
                 chunk_size=self.chunk_size,
                 compression=COMPRESSION_TYPES[self.compression],
+                enable_data_crcs=True,  # the data section's CRC, checked by the readers
             )
             self._writer.start(profile="ros2", library=f"asoc_ugv-{self.custom_data['asoc_ugv.version']}")
             self._writer.add_metadata(METADATA_NAME, dict(self.custom_data))
