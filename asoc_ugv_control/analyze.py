@@ -26,8 +26,16 @@ commands (the message has no header), with the jitter of their send (publish) ti
 (the controller's own timing, without the recorder's); the physics/publish rate from the
 ``/odom`` header stamps. Jitter is the standard deviation of the period [ms].
 
-Exit codes: 0 success, 1 a bag is missing, empty, truncated, not MCAP or lacks a needed
-topic (the message names the bag and what is missing), 2 bad arguments.
+Corners: from the goal path's geometry (``/controller/plan``, else ``/path``: interior poses
+where the direction turns by more than 20 degrees), timed where the reference passes them;
+without a path in the bag, from the reference's turning rate (noted).
+
+Integrity: a damaged bag (a chunk, the data section or the summary fails its CRC) is refused
+with a message naming the damaged chunk, its topics and time range (exit 1), unless
+``--skip-damaged``: then it is analysed without the damaged chunks (noted).
+
+Exit codes: 0 success, 1 a bag is missing, empty, truncated, damaged, not MCAP or lacks a
+needed topic (the message names the bag and what is missing), 2 bad arguments.
 """
 
 from __future__ import annotations
@@ -44,17 +52,19 @@ import numpy as np
 
 from asoc_ugv_sim import interface
 from asoc_ugv_sim.bag import BagEmptyError, BagError, BagReader, BagTopicError
+from asoc_ugv_sim.bag.integrity import describe_damage
 from asoc_ugv_sim.bag.views import (
     read_float64_arrays,
     read_joint_states,
     read_odometry,
+    read_paths,
     read_strings,
     read_times,
     read_vector3_stamped,
 )
 from asoc_ugv_sim.model import wrap_angle as wrap
 
-from .metrics import MetricsError, tracking_metrics
+from .metrics import MetricsError, corner_times_from_points, path_corners, tracking_metrics
 
 __all__ = [
     "NEEDED_TOPICS",
@@ -250,6 +260,7 @@ def _tracking_metrics(
     velocity_d: np.ndarray,
     desired_speed: float,
     alpha: np.ndarray | None,
+    corner_times: np.ndarray | None = None,
 ) -> tuple[dict[str, float], tuple[float, float] | None]:
     """Tracking metrics, with each caster's swing time, and the cruise interval [stamp s] (None if none).
 
@@ -264,7 +275,7 @@ def _tracking_metrics(
     at_peak = np.flatnonzero(speed_d >= 0.99 * float(np.max(speed_d))) if np.max(speed_d) > 0 else np.zeros(0, int)
     cruise = (float(t[at_peak[0]]), float(t[at_peak[-1]])) if at_peak.size >= 2 else None  # noqa: PLR2004
     try:
-        common = {"velocity_d": velocity_d, "speed_window": cruise}
+        common = {"velocity_d": velocity_d, "speed_window": cruise, "corner_times": corner_times}
         m = tracking_metrics(t, pose, pose_d, velocity, desired_speed=desired_speed, alpha=alpha, **common)
         if alpha is not None:
             swings = [
@@ -281,6 +292,29 @@ def _tracking_metrics(
         msg = f"{path}: {exc}"
         raise AnalysisError(msg) from exc
     return m, cruise
+
+
+def _path_corner_times(
+    reader: BagReader, t: np.ndarray, pose_d: np.ndarray, *, log_end_ns: int, notes: list[str]
+) -> np.ndarray | None:
+    """Time [stamp s] the goal path's corners, where the reference passes them; None without a path.
+
+    The goal is the controller's ``/controller/plan`` (the path it accepted), else ``/path``:
+    the last one received before the window's end ``log_end_ns`` [ns].
+    """
+    for topic in (interface.PLAN_TOPIC, interface.PATH_TOPIC):
+        info = reader.topics.get(topic)
+        if info is None or info.message_count == 0 or info.msgtype != "nav_msgs/msg/Path":
+            continue
+        log_ns, paths = read_paths(reader, topic)
+        before = np.flatnonzero(log_ns <= log_end_ns)
+        poses = paths[int(before[-1]) if before.size else 0]
+        corners = path_corners(poses)
+        times = corner_times_from_points(t, pose_d, corners)
+        notes.append(f"corners from the path on {topic}: {corners.shape[0]} in the path, {times.size} passed")
+        return times
+    notes.append(f"no {interface.PLAN_TOPIC} or {interface.PATH_TOPIC}: corners found from the reference's turning")
+    return None
 
 
 def _torque_metrics(
@@ -334,6 +368,7 @@ def analyze_bag(  # noqa: PLR0915 (one pass over the open bag; its parts are the
     *,
     desired_speed: float | None = None,
     torque_limit: float | None = None,
+    skip_damaged: bool = False,
 ) -> BagAnalysis:
     """Metrics of one bag (see the module docstring).
 
@@ -349,6 +384,9 @@ def analyze_bag(  # noqa: PLR0915 (one pass over the open bag; its parts are the
     torque_limit
         Torque limit [N m] for the saturation count (default: metadata ``torque_limit``;
         without one the count is not computed).
+    skip_damaged
+        Analyse a damaged bag without its damaged chunks (noted), instead of raising
+        :class:`~asoc_ugv_sim.bag.BagCorruptError`.
 
     Raises
     ------
@@ -357,7 +395,9 @@ def analyze_bag(  # noqa: PLR0915 (one pass over the open bag; its parts are the
         (:class:`BagTopicError`, naming it), or no overlap of odometry and reference.
     """
     notes: list[str] = []
-    with BagReader(path) as reader:
+    with BagReader(path, skip_damaged=skip_damaged) as reader:
+        if reader.damage:
+            notes.append(f"skipped: {describe_damage(reader.damage, reader.start_ns)}")
         absent = _absent_topics(reader, path)
         notes += [f"{t} not in the bag" for t in absent]
         custom = reader.custom_data
@@ -407,8 +447,11 @@ def analyze_bag(  # noqa: PLR0915 (one pass over the open bag; its parts are the
             if alpha is not None:
                 series["alpha"] = alpha
 
+        log_end_ns = base_log + round(float(np.interp(hi, o_stamp, o_log)) * 1e9)
+        corner_times = _path_corner_times(reader, t, pose_d, log_end_ns=log_end_ns, notes=notes)
         m, cruise = _tracking_metrics(
-            path, t, pose, pose_d, velocity, velocity_d=velocity_d, desired_speed=desired_speed, alpha=alpha
+            path, t, pose, pose_d, velocity, velocity_d=velocity_d, desired_speed=desired_speed, alpha=alpha,
+            corner_times=corner_times,
         )
         m["desired_speed_mps"] = float(desired_speed)
         if cruise is not None:
@@ -628,6 +671,8 @@ def _parser() -> argparse.ArgumentParser:
         "--torque-limit", type=float, help="torque limit [N m] for the saturation count (default: bag metadata)"
     )
     p.add_argument("--no-plots", action="store_true", help="do not write PNG plots")
+    p.add_argument("--skip-damaged", action="store_true",
+                   help="analyse a damaged bag without its damaged chunks (default: refuse it, exit 1)")
     return p
 
 
@@ -652,6 +697,7 @@ def main(argv: list[str] | None = None) -> int:
                     args.labels[k] if args.labels else None,
                     desired_speed=args.desired_speed,
                     torque_limit=args.torque_limit,
+                    skip_damaged=args.skip_damaged,
                 ),
             )
         except BagError as exc:

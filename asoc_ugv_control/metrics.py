@@ -30,8 +30,11 @@ whole record), and inside ``speed_window`` if one is given:
   trajectory a quarter turn, pi/2), averaged over the corners, for caster
   ``caster_index`` (the paper plots one caster).
 
-Corners are taken from ``corner_times`` if given; otherwise they are found in
-the reference: the direction of the desired velocity (``velocity_d`` if given,
+Corners are taken from ``corner_times`` if given. The bag analysis gets them from the
+goal path's geometry (:func:`path_corners`: the interior poses where the direction of
+travel turns by more than ``min_angle``, as ``Trajectory.corner_times``), timed where the
+reference passes them (:func:`corner_times_from_points`), which holds whatever the
+corner blending and its acceleration. Otherwise they are found in the reference: the direction of the desired velocity (``velocity_d`` if given,
 else differences of ``pose_d``) turns by more than ``corner_angle`` [rad]
 within ``corner_window`` [s]; each run of such samples is one corner at its
 middle. Sharp corners and short blends are found; smooth curves turning slower
@@ -46,8 +49,15 @@ import numpy as np
 
 from asoc_ugv_sim.model import wrap_angle
 
-__all__ = ["MetricsError", "detect_corners", "tracking_metrics"]
+__all__ = [
+    "MetricsError",
+    "corner_times_from_points",
+    "detect_corners",
+    "path_corners",
+    "tracking_metrics",
+]
 
+_SAME_POINT = 1e-9  # [m] consecutive path points closer than this are one point
 _NO_TURN = 1e-3  # [rad] a heading change smaller than this across a corner's window is no turn
 
 
@@ -98,6 +108,62 @@ def detect_corners(
     starts = np.flatnonzero(edges == 1)
     stops = np.flatnonzero(edges == -1) - 1
     return 0.5 * (tm[starts] + tm[stops])
+
+
+def path_corners(poses: np.ndarray, min_angle: float = math.radians(20.0)) -> np.ndarray:
+    """Corner points (C, 2) [m] of a path: interior poses where the direction of travel turns by > ``min_angle``.
+
+    ``poses`` (N, >= 2) holds x, y [m] (and yaw, unused); repeated points are dropped first,
+    so that a turn on the spot is no corner. The same rule as ``Trajectory.corner_times``
+    (turning angle between the incoming and the outgoing segment at a pose), from the path
+    alone: no speed, acceleration or blend setting enters.
+    """
+    p = np.asarray(poses, dtype=float)[:, :2]
+    if p.shape[0] < 3:  # noqa: PLR2004 (a corner needs an incoming and an outgoing segment)
+        return np.zeros((0, 2))
+    keep = np.concatenate(([True], np.hypot(*np.diff(p, axis=0).T) > _SAME_POINT))
+    p = p[keep]
+    if p.shape[0] < 3:  # noqa: PLR2004
+        return np.zeros((0, 2))
+    d = np.diff(p, axis=0)
+    vin, vout = d[:-1], d[1:]
+    turn = np.abs(np.arctan2(vin[:, 0] * vout[:, 1] - vin[:, 1] * vout[:, 0], np.einsum("ij,ij->i", vin, vout)))
+    return p[1:-1][turn > min_angle]
+
+
+def corner_times_from_points(t: np.ndarray, position_d: np.ndarray, corners: np.ndarray) -> np.ndarray:
+    """Time the passing of each corner point (C, 2) [m] by the reference ``position_d`` (T, >= 2), in order [s].
+
+    For each corner in turn (from where the previous one was passed), the reference's closest
+    approach while it is within half the shorter neighbouring segment of the corner (a blend
+    cuts a corner by less), else its closest approach in the rest of the record. Corners the
+    record does not reach (closest approach at its very end and farther than that) are left out.
+    """
+    t = np.asarray(t, dtype=float)
+    pos = np.asarray(position_d, dtype=float)[:, :2]
+    c = np.asarray(corners, dtype=float).reshape(-1, 2)
+    out: list[float] = []
+    start = 0
+    for k in range(c.shape[0]):
+        neighbours = [c[k - 1]] if k > 0 else []
+        neighbours += [c[k + 1]] if k + 1 < c.shape[0] else []
+        reach = 0.5 * min((float(np.hypot(*(c[k] - q))) for q in neighbours), default=math.inf)
+        d = np.hypot(pos[start:, 0] - c[k, 0], pos[start:, 1] - c[k, 1])
+        if d.size == 0:
+            break
+        near = np.flatnonzero(d < reach)
+        if near.size:
+            i0 = int(near[0])
+            gaps = np.flatnonzero(d[i0:] >= reach)
+            i1 = i0 + int(gaps[0]) if gaps.size else d.size
+            j = i0 + int(np.argmin(d[i0:i1]))
+        else:
+            j = int(np.argmin(d))
+            if j == d.size - 1:
+                break  # not reached within the record
+        out.append(float(t[start + j]))
+        start += j
+    return np.asarray(out)
 
 
 def _windows(t: np.ndarray, corners: np.ndarray, bounds: tuple[float, float] | None) -> list[tuple[int, int, int]]:

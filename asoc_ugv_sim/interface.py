@@ -22,6 +22,8 @@ __all__ = [
     "ODOM_TOPIC",
     "PATH",
     "PATH_TOPIC",
+    "PLAN",
+    "PLAN_TOPIC",
     "REFERENCE_FRAME",
     "REFERENCE_TOPIC",
     "RESET_TOPIC",
@@ -41,6 +43,7 @@ WHEEL_ODOM = "wheel_odom"  # nav_msgs/Odometry, dead reckoning from the wheels
 JOINT_STATES = "joint_states"  # sensor_msgs/JointState
 COMMAND = "wheel_torque_controller/commands"  # std_msgs/Float64MultiArray, 2n wheel torques [N m]
 PATH = "path"  # nav_msgs/Path, transient local
+PLAN = "~/plan"  # nav_msgs/Path, the controller's accepted path (like Nav2's plan), transient local depth 1
 DIAGNOSTICS = "diagnostics"  # diagnostic_msgs/DiagnosticArray
 
 # Absolute names of a vehicle at the root (what a bag of the main job holds).
@@ -54,6 +57,7 @@ CLOCK_TOPIC = "/clock"  # rosgraph_msgs/Clock, always absolute
 REFERENCE_TOPIC = "/controller/reference"  # the controller's private ~/reference
 TRACKING_ERROR_TOPIC = "/controller/tracking_error"  # ~/tracking_error
 STATUS_TOPIC = "/controller/status"  # ~/status
+PLAN_TOPIC = "/controller/plan"  # ~/plan
 RESET_TOPIC = "/simulator/reset"  # the simulator's private ~/reset service
 
 # Frames (REP 105).

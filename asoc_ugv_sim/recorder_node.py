@@ -473,9 +473,16 @@ def _recover(path: Path) -> int:
     if not report.recovered:
         print(f"{path}: complete already ({report.message_count} messages), nothing to do")
         return 0
-    print(f"{path}: recovered {report.message_count} messages ({report.reason})")
+    why = f" ({report.truncation})" if report.truncation else " (damaged, with its footer)"
+    print(f"{path}: recovered {report.message_count} messages{why}")
     for topic, n in report.topics.items():
         print(f"  {topic}: {n}")
+    if report.damage:
+        lost = report.dropped_messages
+        print(f"  left out {len(report.damage)} damaged part(s)"
+              + (f", {lost} messages lost" if lost is not None else ", message count unknown") + ":")
+        for d in report.damage:
+            print(f"    {d.describe(report.start_ns)}")
     if report.dropped_bytes:
         tail = f"dropped {report.dropped_bytes} bytes of an incomplete last record"
     else:

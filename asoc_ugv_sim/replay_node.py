@@ -39,6 +39,7 @@ from rosbags.interfaces import Qos, QosDurability, QosHistory, QosReliability
 from rosgraph_msgs.msg import Clock
 
 from .bag import BagEmptyError, BagError, BagReader
+from .bag.integrity import describe_damage
 from .bag.reader import BagMessage
 from .interface import CLOCK_TOPIC
 from .node_params import ParameterError, config_help, declare_config, param, parameter_overrides
@@ -64,6 +65,7 @@ class ReplayConfig:
     wait_for_subscribers: bool = param(False, "start only when every topic has a subscriber (or wait_timeout passes)")
     wait_timeout: float = param(10.0, "longest wait for subscribers", unit="s", gt=0.0)
     delay: float = param(0.0, "wait before the first message (after any wait for subscribers)", unit="s", lo=0.0)
+    skip_damaged: bool = param(False, "replay a damaged bag without its damaged chunks (else refuse it, exit 1)")
 
     def __post_init__(self) -> None:
         if not self.bag:
@@ -114,9 +116,18 @@ class ReplayNode(Node):
         if self.get_parameter("use_sim_time").value:
             raise ParameterError("use_sim_time: must be false (the replay is the clock source)")
         self.done: Future = Future()  # the end of the bag: run_node ends the run
-        self.reader = BagReader(cfg.bag)
-        self.reader.open()  # named BagErrors for missing, empty, truncated, non-MCAP bags
+        self.reader = BagReader(cfg.bag, skip_damaged=cfg.skip_damaged)
+        self.reader.open()  # named BagErrors for missing, empty, truncated, damaged, non-MCAP bags
         try:
+            if self.reader.damage:
+                self.get_logger().warning(
+                    f"skipping damage in {cfg.bag}: {describe_damage(self.reader.damage, self.reader.start_ns)}"
+                )
+            duration = self.reader.duration_s
+            if cfg.start_offset > duration:
+                raise ParameterError(
+                    f"start_offset: {cfg.start_offset:g} s is past the end of {cfg.bag} ({duration:.3f} s long)"
+                )
             self.topics = self._select_topics()
             self.publishers_by_topic = self._make_publishers()
             n = sum(self.reader.topics[t].message_count for t in self.topics)
@@ -267,13 +278,15 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--wait-timeout", type=float,
                    help=f"longest wait for subscribers [s] (default: {d['wait_timeout']:g})")
     p.add_argument("--delay", type=float, help=f"wait this many s before the first message (default: {d['delay']:g})")
+    p.add_argument("--skip-damaged", action="store_true", default=None,
+                   help="replay a damaged bag without its damaged chunks (default: refuse it, exit 1)")
     return p
 
 
 def _overrides(args: argparse.Namespace) -> list[Parameter]:
     """Turn the command-line options into parameter overrides (an option not given leaves its parameter alone)."""
     names = ("bag", "rate", "start_offset", "loop", "topics", "remap", "clock_rate", "tick_period",
-             "wait_for_subscribers", "wait_timeout", "delay")
+             "wait_for_subscribers", "wait_timeout", "delay", "skip_damaged")
     return parameter_overrides({name: getattr(args, name) for name in names})
 
 
@@ -281,7 +294,8 @@ def main(args: list[str] | None = None) -> int:
     """Entry point (``args`` as ``sys.argv[1:]``: the options, then any ``--ros-args ...``).
 
     Exit codes: 0 the bag was replayed (or SIGINT, SIGTERM); 1 the bag cannot be read (missing,
-    empty, truncated, not MCAP); 2 a bad option or parameter (a topic not in the bag too).
+    empty, truncated, damaged without ``--skip-damaged``, not MCAP); 2 a bad option or parameter
+    (a topic not in the bag, a start past its end too).
     """
     argv, ros_args = split_ros_args(sys.argv[1:] if args is None else args)
     parser = _parser()

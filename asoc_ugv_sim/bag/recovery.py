@@ -66,6 +66,7 @@ class RecoveryReport:
     reason: str  # why the original was incomplete or damaged
     damage: tuple[Damage, ...] = ()  # damaged chunks and regions left out
     start_ns: int = 0  # first receive time of the recovered bag [ns] (the base of Damage.describe)
+    truncation: str = ""  # why a file without footer ends where it does ("" if it had its footer)
 
     @property
     def dropped_messages(self) -> int | None:
@@ -101,6 +102,7 @@ def recover_bag(path: str | os.PathLike[str]) -> RecoveryReport:
         damage = tuple(reader.damage)
         reason = "; ".join(x for x in (reader.truncation, damage and describe_damage(damage, reader.start_ns)) if x)
         truncated = not reader.complete
+        truncation = reader.truncation
     if len(files) != 1:
         msg = f"{bag}: recovery handles bags with one storage file, this one has {len(files)}"
         raise BagError(msg)
@@ -144,7 +146,8 @@ def recover_bag(path: str | os.PathLike[str]) -> RecoveryReport:
     src.replace(backup)
     tmp.replace(src)
     write_metadata_yaml(src.parent if src.parent != src else bag, meta_dict)
-    return RecoveryReport(bag, True, total, counts, dropped, backup, reason, damage, start_ns if total else 0)
+    return RecoveryReport(bag, True, total, counts, dropped, backup, reason, damage, start_ns if total else 0,
+                          truncation)
 
 
 def _intact_records(src: Path) -> McapScan:

@@ -24,6 +24,7 @@ __all__ = [
     "read_float64_arrays",
     "read_joint_states",
     "read_odometry",
+    "read_paths",
     "read_strings",
     "read_times",
     "read_vector3_stamped",
@@ -178,3 +179,17 @@ def read_strings(reader: BagReader, topic: str = interface.STATUS_TOPIC) -> tupl
     msgs = _need(reader, topic, "std_msgs/msg/String")
     return np.array([m.log_time_ns for m in msgs], np.int64), [reader.decode(m).data for m in msgs]
 
+
+
+def read_paths(reader: BagReader, topic: str = interface.PLAN_TOPIC) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Receive times (P,) [ns] and the poses (N_i, 3) x [m], y [m], yaw [rad] of each nav_msgs/Path message."""
+    log_ns, poses = [], []
+    for m in _need(reader, topic, "nav_msgs/msg/Path"):
+        msg = reader.decode(m)
+        log_ns.append(m.log_time_ns)
+        p = msg.poses
+        q = np.array([[s.pose.orientation.x, s.pose.orientation.y, s.pose.orientation.z, s.pose.orientation.w]
+                      for s in p], dtype=float).reshape(-1, 4)
+        xy = np.array([[s.pose.position.x, s.pose.position.y] for s in p], dtype=float).reshape(-1, 2)
+        poses.append(np.column_stack([xy, yaw_from_quaternion(q[:, 0], q[:, 1], q[:, 2], q[:, 3])]))
+    return np.asarray(log_ns, dtype=np.int64), poses
