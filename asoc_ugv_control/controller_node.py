@@ -270,6 +270,7 @@ class ControllerNode(Node):
         self._pub_ref = self.create_publisher(Odometry, "~/reference", out)
         self._pub_err = self.create_publisher(Vector3Stamped, "~/tracking_error", out)
         self._pub_status = self.create_publisher(String, "~/status", latched)
+        self._pub_plan = self.create_publisher(Path, interface.PLAN, latched)  # the accepted path, for bags
         self._pub_diag = self.create_publisher(DiagnosticArray, interface.DIAGNOSTICS, out)
         # Raw: decode_path reads the poses straight into arrays (rclpy's own conversion of a
         # 10^5-pose path into Python objects would stall the control loop for seconds).
@@ -341,6 +342,7 @@ class ControllerNode(Node):
         if why is not None:
             self.get_logger().error(f"path rejected: {why}")
             return PreparedPath(why=why)
+        self._pub_plan.publish(data)  # raw: the path as received, on the latched ~/plan
         self._log(describe_path(path.poses, path.stamps, self.config.nominal_speed))
         return PreparedPath(poses=path.poses, stamps=path.stamps)
 
@@ -393,9 +395,13 @@ class ControllerNode(Node):
             tau = self._zero
         self._stats.computed(time.perf_counter() - c0)
         self._publish_torque(tau)
-        fill_reference(self._ref_msg, now_ns, ref)
+        # Stamped with the state's time, not the tick's: the reference is what the state of that
+        # stamp was compared with (in wall mode the latest /odom is up to one publish period older
+        # than the tick), so /controller/reference pairs with /odom as the error does. Lock-step: equal.
+        state_ns = stamp_to_ns(self._odom.header.stamp) if self._odom is not None else now_ns
+        fill_reference(self._ref_msg, state_ns, ref)
         self._pub_ref.publish(self._ref_msg)
-        fill_error(self._err_msg, now_ns, state.pose, ref)
+        fill_error(self._err_msg, state_ns, state.pose, ref)
         self._pub_err.publish(self._err_msg)
 
     # -- outputs -------------------------------------------------------------------------------

@@ -168,6 +168,7 @@ def _run_one(args: argparse.Namespace, controller: str, run_dir: Path, params: P
         rec_argv += ["--meta", f"{key}={value}"]
     path_argv = [_bin("send_path"), "--shape", args.shape, "--speed", str(args.speed), "--heading", str(args.heading)]
     path_argv += ["--size", str(args.size), "--steps", str(args.steps)]
+    path_argv += ["--wait-for", "controller,recorder"]  # the goal must reach the bag as well
     print(f"[{controller}] ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, logs in {run_dir / controller}")
     with ProcessGroup(run_dir / controller, env) as group:
         group.start("recorder", rec_argv)

@@ -34,8 +34,9 @@ Corners are taken from ``corner_times`` if given. The bag analysis gets them fro
 goal path's geometry (:func:`path_corners`: the interior poses where the direction of
 travel turns by more than ``min_angle``, as ``Trajectory.corner_times``), timed where the
 reference passes them (:func:`corner_times_from_points`), which holds whatever the
-corner blending and its acceleration. Otherwise they are found in the reference: the direction of the desired velocity (``velocity_d`` if given,
-else differences of ``pose_d``) turns by more than ``corner_angle`` [rad]
+corner blending and its acceleration. Otherwise they are found in the reference:
+the direction of the desired velocity (``velocity_d`` if given, else differences
+of ``pose_d``) turns by more than ``corner_angle`` [rad]
 within ``corner_window`` [s]; each run of such samples is one corner at its
 middle. Sharp corners and short blends are found; smooth curves turning slower
 than ``corner_angle / corner_window`` are not corners.

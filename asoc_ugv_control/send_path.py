@@ -13,14 +13,16 @@ a ``t`` column is timed by it (relative times, strictly increasing) unless
 
 Delivery: ``/path`` is reliable and transient local (depth 1), so a controller
 that starts later still gets it, as long as this publisher is alive. The tool
-waits up to ``--wait`` seconds until a node named ``--wait-for`` (default
-``controller``; empty: any subscriber) subscribes and every subscriber the graph
-shows is matched, publishes, waits until every subscriber acknowledged the path
-(at most ``--linger`` seconds) and exits; with no such subscriber after
-``--wait`` it exits with code 1 (``--wait 0``: publish anyway, linger and exit 0).
-Waiting for the controller by name matters when a recorder runs: otherwise the
-recorder alone may take and acknowledge the path, and the controller, still
-starting, would never see it once this publisher is gone.
+waits up to ``--wait`` seconds until every node named in ``--wait-for`` (comma
+separated, default ``controller``; empty: any subscriber) subscribes and every
+subscriber the graph shows is matched (it says what it waits for), publishes,
+waits until every subscriber acknowledged the path (at most ``--linger`` seconds)
+and exits; with a named node missing after ``--wait`` it exits with code 1
+(``--wait 0``: publish anyway, linger and exit 0). Waiting by name matters: a
+subscriber that has not subscribed yet when this publisher is gone never gets
+the path. ``--wait-for controller,recorder`` makes sure the goal is in the bag too
+(the demo does so; the controller also republishes the path it accepted on the
+latched ``/controller/plan``).
 
 Exit codes: 0 sent (and acknowledged by every subscriber); 1 no subscriber or
 not acknowledged in time; 2 bad options or file.
@@ -153,8 +155,9 @@ def _parser() -> argparse.ArgumentParser:
                    help=f"frame id of the path and of every pose (default: {interface.ODOM_FRAME})")
     p.add_argument("--topic", default=interface.PATH, help=f"topic (default: {interface.PATH})")
     p.add_argument("--wait", type=float, default=10.0, help="wait this long for a subscriber [s] (default 10; 0: none)")
-    p.add_argument("--wait-for", default="controller", metavar="NODE",
-                   help="wait for a subscriber of this node name (default: controller; '' for any subscriber)")
+    p.add_argument("--wait-for", default="controller", metavar="NODE[,NODE...]",
+                   help="wait for a subscriber of each of these node names, comma separated "
+                        "(default: controller; '' for any subscriber)")
     p.add_argument("--linger", type=float, default=2.0,
                    help="after publishing, wait this long at most for acknowledgement [s] (default 2)")
     return p
@@ -221,19 +224,26 @@ def _send(opts: argparse.Namespace, poses: np.ndarray, stamps: np.ndarray | None
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         pub = node.create_publisher(Path, opts.topic, latched)
         deadline = time.monotonic() + opts.wait
+        names = [n.strip() for n in opts.wait_for.split(",") if n.strip()]
+        if opts.wait > 0.0:
+            who = f"node(s) {', '.join(names)}" if names else "any node"
+            print(f"send_path: waiting up to {opts.wait:g} s for a subscriber of {who} on {pub.topic_name}, "
+                  "and for every subscriber seen to be matched", flush=True)
 
-        def ready() -> bool:
+        def missing() -> list[str]:
             infos = node.get_subscriptions_info_by_topic(pub.topic_name)
-            wanted = not opts.wait_for or any(i.node_name == opts.wait_for for i in infos)
-            return wanted and 0 < len(infos) <= pub.get_subscription_count()
+            seen = {i.node_name for i in infos}
+            out = [n for n in names if n not in seen] if names else ([] if infos else ["any node"])
+            if not out and len(infos) > pub.get_subscription_count():
+                out = [f"{len(infos) - pub.get_subscription_count()} subscriber(s) to be matched"]
+            return out
 
-        while not ready() and time.monotonic() < deadline:
+        while missing() and time.monotonic() < deadline:
             rclpy.spin_once(node, timeout_sec=0.05)
         subscribers = pub.get_subscription_count()
-        if not ready() and opts.wait > 0.0:
-            who = f"node {opts.wait_for!r}" if opts.wait_for else "any node"
-            print(f"send_path: no subscriber from {who} on {pub.topic_name} after {opts.wait:g} s "
-                  f"({subscribers} other subscriber(s))", file=sys.stderr)
+        if missing() and opts.wait > 0.0:
+            print(f"send_path: still waiting for {', '.join(missing())} on {pub.topic_name} after {opts.wait:g} s "
+                  f"({subscribers} subscriber(s) matched)", file=sys.stderr)
             return 1
         msg = poses_to_path(poses, stamps, opts.frame, node.get_clock().now().nanoseconds, Path, PoseStamped)
         pub.publish(msg)

@@ -250,7 +250,9 @@ def metadata_dict(
 def write_metadata_yaml(bag_dir: Path, data: Mapping[str, Any]) -> None:
     """Write metadata.yaml atomically (a reader sees the old or the new file, never half)."""
     tmp = bag_dir / "metadata.yaml.tmp"
-    tmp.write_text(yaml.safe_dump(data, default_flow_style=False, sort_keys=False), encoding="utf-8")
+    # libyaml's dumper where present: the writer rewrites this file at every flush (~1 ms, not ~10 ms).
+    dumper = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+    tmp.write_text(yaml.dump(data, Dumper=dumper, default_flow_style=False, sort_keys=False), encoding="utf-8")
     tmp.replace(bag_dir / "metadata.yaml")
 
 

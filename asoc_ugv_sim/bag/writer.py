@@ -3,8 +3,9 @@
 The bag directory gets one ``<name>_0.mcap`` file (MCAP profile ``ros2``, one ``ros2msg``
 schema per type, ``cdr`` channels with the metadata rosbag2 writes) and a metadata.yaml
 from the start, so that the directory is a bag even after a crash. :meth:`BagWriter.flush`
-hands the chunk in progress to the operating system; at close the summary, the footer, a
-``rosbag2`` metadata record and the final metadata.yaml follow.
+hands the chunk in progress to the operating system and rewrites metadata.yaml with the
+counts so far; at close the summary, the footer, a ``rosbag2`` metadata record and the final
+metadata.yaml follow.
 """
 
 from __future__ import annotations
@@ -146,9 +147,8 @@ class BagWriter:
             )
             self._writer.start(profile="ros2", library=f"asoc_ugv-{self.custom_data['asoc_ugv.version']}")
             self._writer.add_metadata(METADATA_NAME, dict(self.custom_data))
-            # A metadata.yaml from the start makes the directory a bag even after a crash;
-            # its state key says that the counts in it are not final.
-            self._write_yaml(state="recording")
+            # A metadata.yaml from the start (rewritten at every flush) makes the directory a bag
+            # even after a crash; its state key says that the counts in it are not final.
             self.flush()
         except OSError as exc:
             raise _write_error(self.path, exc) from None
@@ -281,11 +281,14 @@ class BagWriter:
         """Write out the chunk in progress and hand the file's buffers to the OS.
 
         After this returns, every message written so far survives a crash of this process
-        (not of the machine: there is no fsync here, which would stall the recorder).
+        (not of the machine: there is no fsync here, which would stall the recorder), and
+        metadata.yaml (state ``recording``) holds the counts and duration of what is on disk,
+        so that a killed writer's bag says what it holds before it is recovered.
         """
         writer = self._require_open()
         try:
             writer.flush()
+            self._write_yaml(state="recording")
         except OSError as exc:
             raise _write_error(self.path, exc) from None
 
