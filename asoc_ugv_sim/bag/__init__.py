@@ -16,9 +16,14 @@ Foxglove, rosbags and the ``mcap`` readers:
   ``custom_data`` of metadata.yaml. At close a ``rosbag2`` metadata record with the
   serialized metadata.yaml follows, as rosbag2 writes it.
 * Chunks are compressed with ``none``, ``lz4`` or ``zstd``. :meth:`BagWriter.flush`
-  closes the chunk in progress and hands it to the operating system: after a crash
-  of the writing process everything up to the last flush is on disk, and
-  :func:`recover_bag` rewrites the file with its summary and footer.
+  closes the chunk in progress, hands it to the operating system and rewrites
+  metadata.yaml with the counts so far: after a crash of the writing process
+  everything up to the last flush is on disk, and :func:`recover_bag` rewrites the
+  file with its summary and footer.
+* Integrity: chunks carry the CRC of their records, the data section and the summary
+  theirs; readers check them on opening and raise :class:`BagCorruptError` naming a
+  damaged chunk (offset, topics, time range), or leave damaged chunks out when asked
+  (``skip_damaged``); :func:`recover_bag` salvages every intact chunk.
 
 Times in this package are integer nanoseconds (``*_ns``) unless a name says ``_s``.
 
@@ -27,7 +32,8 @@ Modules, one role each (import what is not exported here from its module):
 * :mod:`.errors`: the named errors, all :class:`BagError`.
 * :mod:`.metadata`: typestore and message definitions, QoS, :class:`~.metadata.TopicInfo`,
   metadata.yaml.
-* :mod:`.storage_mcap`: compressions, checks, summary and sequential scan of an MCAP file.
+* :mod:`.storage_mcap`: compressions, checks and the salvaging sequential scan of an MCAP file.
+* :mod:`.integrity`: CRC checks of chunks, data section and summary; :class:`~.integrity.Damage`.
 * :mod:`.writer`: :class:`BagWriter`.
 * :mod:`.reader`: :class:`BagReader` and :class:`~.reader.BagMessage`.
 * :mod:`.recovery`: :func:`recover_bag` and its :class:`RecoveryReport`.
@@ -38,6 +44,7 @@ Modules, one role each (import what is not exported here from its module):
 from __future__ import annotations
 
 from .errors import (
+    BagCorruptError,
     BagEmptyError,
     BagError,
     BagExistsError,
@@ -54,6 +61,7 @@ from .recovery import RecoveryReport, recover_bag
 from .writer import BagWriter
 
 __all__ = [
+    "BagCorruptError",
     "BagEmptyError",
     "BagError",
     "BagExistsError",
