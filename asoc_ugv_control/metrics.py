@@ -138,7 +138,7 @@ def corner_times_from_points(t: np.ndarray, position_d: np.ndarray, corners: np.
     For each corner in turn (from where the previous one was passed), the reference's closest
     approach while it is within half the shorter neighbouring segment of the corner (a blend
     cuts a corner by less), else its closest approach in the rest of the record. Corners the
-    record does not reach (closest approach at its very end and farther than that) are left out.
+    record does not pass (closest approach at its last sample) are left out.
     """
     t = np.asarray(t, dtype=float)
     pos = np.asarray(position_d, dtype=float)[:, :2]
@@ -160,8 +160,8 @@ def corner_times_from_points(t: np.ndarray, position_d: np.ndarray, corners: np.
             j = i0 + int(np.argmin(d[i0:i1]))
         else:
             j = int(np.argmin(d))
-            if j == d.size - 1:
-                break  # not reached within the record
+        if j == d.size - 1:
+            break  # still approaching at the end of the record: not passed
         out.append(float(t[start + j]))
         start += j
     return np.asarray(out)

@@ -274,3 +274,83 @@ def test_bad_bags_exit_nonzero_naming_the_problem(
         assert "needed topic(s) missing" in err and "/odom" in err  # names what is missing and what is there
     if case == "truncated":
         assert "recorder --recover" in err  # says how to fix it
+
+
+# ---------------------------------------------------------------------------- corners from the goal path
+
+STAIRS = np.array([[0, 0], [3, 0], [3, 3], [6, 3], [6, 6], [9, 6], [9, 9]], dtype=float)  # 5 corners [m]
+
+
+def _path_cdr(points: np.ndarray, stamp_ns: int) -> bytes:
+    from asoc_ugv_sim.bag.metadata import typestore
+
+    ts = typestore()
+    header = ts.types["std_msgs/msg/Header"]
+    stamp = ts.types["builtin_interfaces/msg/Time"](sec=stamp_ns // 10**9, nanosec=stamp_ns % 10**9)
+    pose = ts.types["geometry_msgs/msg/Pose"]
+    point, quat = ts.types["geometry_msgs/msg/Point"], ts.types["geometry_msgs/msg/Quaternion"]
+    poses = [
+        ts.types["geometry_msgs/msg/PoseStamped"](
+            header=header(stamp=stamp, frame_id="odom"),
+            pose=pose(position=point(x=float(x), y=float(y), z=0.0), orientation=quat(x=0.0, y=0.0, z=0.0, w=1.0)),
+        )
+        for x, y in points
+    ]
+    msg = ts.types["nav_msgs/msg/Path"](header=header(stamp=stamp, frame_id="odom"), poses=poses)
+    return bytes(ts.serialize_cdr(msg, "nav_msgs/msg/Path"))
+
+
+def _blended_stairs(path: Path, *, plan_topic: str | None) -> None:
+    """The staircase at 1 m/s, corners blended over 2.5 s (a 90 degree turn at 18 degrees per 0.5 s), vehicle on it."""
+    t = np.arange(0.0, 18.0, DT)
+    seg = np.clip(np.floor(t / 3.0).astype(int), 0, len(STAIRS) - 2)
+    frac = np.clip(t / 3.0 - seg, 0.0, 1.0)[:, None]
+    sharp = STAIRS[seg] + frac * (STAIRS[seg + 1] - STAIRS[seg])
+    k = int(2.5 / DT)
+    padded = np.vstack([np.repeat(sharp[:1], k, 0), sharp, np.repeat(sharp[-1:], k, 0)])
+    kernel = np.ones(k) / k
+    pos_d = np.column_stack([np.convolve(padded[:, j], kernel, mode="same")[k:-k] for j in range(2)])
+    vel_d = np.gradient(pos_d, t, axis=0)
+    latched = make_qos(durability="transient_local", depth=1)
+    with BagWriter(path) as bag:
+        bag.add_topic("/odom", "nav_msgs/msg/Odometry", qos=[make_qos()])
+        bag.add_topic("/controller/reference", "nav_msgs/msg/Odometry", qos=[make_qos()])
+        if plan_topic is not None:
+            bag.add_topic(plan_topic, "nav_msgs/msg/Path", qos=[latched])
+            bag.write(plan_topic, LOG0_NS - 1000, _path_cdr(STAIRS, STAMP0_NS))
+        for i, ti in enumerate(t):
+            stamp, log = STAMP0_NS + round(ti * 1e9), LOG0_NS + round(ti * 1e9) + LATENCY_NS
+            bag.write("/odom", log, odometry_cdr(stamp, (*pos_d[i], 0.0), (*vel_d[i], 0.0)))
+            bag.write("/controller/reference", log + 1000, odometry_cdr(stamp, (*pos_d[i], 0.0), (*vel_d[i], 0.0)))
+
+
+@pytest.mark.parametrize("plan_topic", ["/controller/plan", "/path"])
+def test_corners_come_from_the_goal_path_whatever_the_blend(tmp_path: Path, plan_topic: str) -> None:
+    _blended_stairs(tmp_path / "bag", plan_topic=plan_topic)
+    result = analyze_bag(tmp_path / "bag", desired_speed=1.0)
+    assert result.metrics["n_corners"] == 5
+    assert any(f"corners from the path on {plan_topic}: 5 in the path, 5 passed" in n for n in result.notes)
+    # The corner speed dip of the blend is seen (the reference slows in the corners, the vehicle with it).
+    assert result.metrics["min_corner_speed_pct"] < 90.0
+
+
+def test_without_a_path_corners_fall_back_to_the_reference_turning(tmp_path: Path) -> None:
+    # A slow blend turns by 18 degrees per 0.5 s, below the 30 degree threshold: the fallback finds
+    # none, which is why the analysis prefers the goal path (and notes when there is none).
+    _blended_stairs(tmp_path / "bag", plan_topic=None)
+    result = analyze_bag(tmp_path / "bag", desired_speed=1.0)
+    assert result.metrics["n_corners"] == 0
+    assert any("corners found from the reference's turning" in n for n in result.notes)
+
+
+def test_corner_times_follow_the_path_order() -> None:
+    from asoc_ugv_control.metrics import corner_times_from_points, path_corners
+
+    corners = path_corners(np.vstack([STAIRS, STAIRS[-1:]]))  # a repeated last point is no corner
+    np.testing.assert_array_equal(corners, STAIRS[1:-1])
+    t = np.linspace(0.0, 6.0, 601)
+    seg = np.minimum((t // 1.0).astype(int), 5)
+    pos = STAIRS[seg] + (t - seg)[:, None] * (STAIRS[seg + 1] - STAIRS[seg])
+    np.testing.assert_allclose(corner_times_from_points(t, pos, corners), [1.0, 2.0, 3.0, 4.0, 5.0], atol=0.011)
+    # A record that stops before the last corners leaves them out.
+    np.testing.assert_allclose(corner_times_from_points(t[:260], pos[:260], corners), [1.0, 2.0], atol=0.011)

@@ -151,7 +151,7 @@ def test_damage_is_named_skipped_on_request_and_recovered(
 
 
 def _truncated(src: Path, dst: Path, *, damage_header: bool) -> Path:
-    """A bag without footer (cut inside the last chunk) whose chunk DAMAGED is damaged too."""
+    """Make a bag without footer (cut inside the last chunk) whose chunk DAMAGED is damaged too."""
     shutil.copytree(src, dst)
     mcap = dst / f"{src.name}_0.mcap"
     data = bytearray(mcap.read_bytes())
