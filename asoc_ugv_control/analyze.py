@@ -238,15 +238,22 @@ def _desired_speed(custom: dict[str, str], r_vel: np.ndarray, notes: list[str]) 
 
 
 def _controller_errors(reader: BagReader, *, base_stamp_ns: int, window: tuple[float, float]) -> dict[str, float]:
-    """RMS position [m] and heading [rad] errors of the controller's own topic in the window [stamp s]."""
+    """RMS position [m] and heading [rad] errors of the controller's own topic in the window [stamp s].
+
+    One sample per state: the error is stamped with the stamp of the state it was computed from,
+    and of the control ticks that used one state (in wall mode, a tick that found no newer
+    /odom) the first is taken, as the recomputed error takes the first reference of a stamp.
+    """
     te = read_vector3_stamped(reader, interface.TRACKING_ERROR_TOPIC)
-    te_t = (te.stamp_ns - base_stamp_ns) * _NS
+    idx = _strictly_increasing(te.stamp_ns)
+    te_t = (te.stamp_ns[idx] - base_stamp_ns) * _NS
+    vec = te.vector[idx]
     w = (te_t >= window[0]) & (te_t <= window[1])
     if not np.any(w):
         return {}
     return {
-        "controller_rms_position_error_m": float(np.sqrt(np.mean(te.vector[w, 0] ** 2 + te.vector[w, 1] ** 2))),
-        "controller_rms_heading_error_rad": float(np.sqrt(np.mean(wrap(te.vector[w, 2]) ** 2))),
+        "controller_rms_position_error_m": float(np.sqrt(np.mean(vec[w, 0] ** 2 + vec[w, 1] ** 2))),
+        "controller_rms_heading_error_rad": float(np.sqrt(np.mean(wrap(vec[w, 2]) ** 2))),
     }
 
 

@@ -301,7 +301,7 @@ def _path_cdr(points: np.ndarray, stamp_ns: int) -> bytes:
 
 
 def _blended_stairs(path: Path, *, plan_topic: str | None) -> None:
-    """The staircase at 1 m/s, corners blended over 2.5 s (a 90 degree turn at 18 degrees per 0.5 s), vehicle on it."""
+    """Write the staircase at 1 m/s, corners blended over 2.5 s (90 degrees at 18 degrees per 0.5 s), vehicle on it."""
     t = np.arange(0.0, 18.0, DT)
     seg = np.clip(np.floor(t / 3.0).astype(int), 0, len(STAIRS) - 2)
     frac = np.clip(t / 3.0 - seg, 0.0, 1.0)[:, None]
