@@ -24,7 +24,7 @@ from asoc_ugv_sim.bag import BagReader
 
 
 def _demo(out: Path, *args: str) -> Path:
-    proc = subprocess.run(  # noqa: S603
+    proc = subprocess.run(
         [executable("run_demo"), "--out", str(out), "--domain-id", str(DOMAIN_ID), *args],
         capture_output=True, text=True, timeout=240, check=False,
     )
