@@ -46,7 +46,6 @@ import math
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -64,6 +63,7 @@ from asoc_ugv_sim.bag.views import (
 )
 from asoc_ugv_sim.model import wrap_angle as wrap
 
+from .analyze_plots import write_plots
 from .metrics import MetricsError, corner_times_from_points, path_corners, tracking_metrics
 
 __all__ = [
@@ -301,6 +301,17 @@ def _tracking_metrics(
     return m, cruise
 
 
+def _reference_at(
+    t: np.ndarray, r_stamp: np.ndarray, r_pose: np.ndarray, r_vel: np.ndarray, pose: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Interpolate the reference pose and inertial velocity (T, 3) to the stamps ``t`` [s] of ``pose``."""
+    pose_d = np.column_stack([np.interp(t, r_stamp, r_pose[:, k]) for k in range(3)])
+    velocity_d = np.column_stack([np.interp(t, r_stamp, r_vel[:, k]) for k in range(3)])
+    # The controller may keep phi within (-pi, pi] and the odometry unwrapped: compare mod 2 pi.
+    pose_d[:, 2] = pose[:, 2] - wrap(pose[:, 2] - pose_d[:, 2])
+    return pose_d, velocity_d
+
+
 def _path_corner_times(
     reader: BagReader, t: np.ndarray, pose_d: np.ndarray, *, log_end_ns: int, notes: list[str]
 ) -> np.ndarray | None:
@@ -433,12 +444,8 @@ def analyze_bag(  # noqa: PLR0915 (one pass over the open bag; its parts are the
         t = o_stamp[in_win]
         pose = odom.pose[sel]
         velocity = odom.velocity_inertial()[sel]
-        r_pose = ref.pose[r_idx]
         r_vel = ref.velocity_inertial()[r_idx]
-        pose_d = np.column_stack([np.interp(t, r_stamp, r_pose[:, k]) for k in range(3)])
-        velocity_d = np.column_stack([np.interp(t, r_stamp, r_vel[:, k]) for k in range(3)])
-        # The controller may keep phi within (-pi, pi] and the odometry unwrapped: compare mod 2 pi.
-        pose_d[:, 2] = pose[:, 2] - wrap(pose[:, 2] - pose_d[:, 2])
+        pose_d, velocity_d = _reference_at(t, r_stamp, ref.pose[r_idx], r_vel, pose)
 
         if desired_speed is None:
             desired_speed = _desired_speed(custom, r_vel, notes)
@@ -470,18 +477,9 @@ def analyze_bag(  # noqa: PLR0915 (one pass over the open bag; its parts are the
 
         # Torques and the control rate, on the window mapped to receive time.
         if interface.COMMAND_TOPIC not in absent:
-            _torque_metrics(
-                reader,
-                m,
-                series,
-                notes,
-                log_window=(float(np.interp(lo, o_stamp, o_log)), float(np.interp(hi, o_stamp, o_log))),
-                base_log_ns=base_log,
-                odom_log_s=o_log,
-                odom_stamp_s=o_stamp,
-                lo=lo,
-                torque_limit=torque_limit,
-            )
+            log_window = (float(np.interp(lo, o_stamp, o_log)), float(np.interp(hi, o_stamp, o_log)))
+            _torque_metrics(reader, m, series, notes, log_window=log_window, base_log_ns=base_log, odom_log_s=o_log,
+                            odom_stamp_s=o_stamp, lo=lo, torque_limit=torque_limit)
         for key, value in period_stats(o_stamp[in_win]).items():
             m[f"odom_{key}"] = value
         m["odom_receive_jitter_ms"] = period_stats(o_log[in_win])["jitter_ms"]
@@ -571,90 +569,6 @@ def write_json(results: list[BagAnalysis], path: Path) -> None:
         ],
     }
     path.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
-
-
-def write_plots(results: list[BagAnalysis], out: Path) -> list[Path]:
-    """PNG plots (XY, error, speed, heading, casters, torques) with every bag; returns the paths."""
-    import matplotlib as mpl  # noqa: PLC0415
-
-    mpl.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
-
-    paths: list[Path] = []
-
-    def save(fig: Any, name: str) -> None:
-        fig.tight_layout()
-        p = out / name
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
-        paths.append(p)
-
-    fig, ax = plt.subplots(figsize=(6.5, 6))
-    for k, r in enumerate(results):
-        s = r.series
-        if k == 0:
-            ax.plot(s["pose_d"][:, 0], s["pose_d"][:, 1], "k--", lw=1.2, label="desired")
-        ax.plot(s["pose"][:, 0], s["pose"][:, 1], lw=1.2, label=r.label)
-    ax.set(xlabel="X [m]", ylabel="Y [m]", title="path: desired vs actual", aspect="equal")
-    ax.grid(alpha=0.3)
-    ax.legend()
-    save(fig, "xy.png")
-
-    def over_time(
-        name: str, title: str, ylabel: str, key: str, scale: float = 1.0, *, desired: str | None = None
-    ) -> None:
-        fig, ax = plt.subplots(figsize=(8, 4))
-        for r in results:
-            s = r.series
-            (line,) = ax.plot(s["t"], s[key] * scale, lw=1.1, label=r.label)
-            if desired is not None:
-                several = len(results) > 1
-                ax.plot(
-                    s["t"],
-                    s[desired] * scale,
-                    "--",
-                    lw=1.0,
-                    color=line.get_color() if several else "k",
-                    label=f"{r.label} desired" if several else "desired",
-                )
-        ax.set(xlabel="time in the tracking window [s]", ylabel=ylabel, title=title)
-        ax.grid(alpha=0.3)
-        ax.legend()
-        save(fig, name)
-
-    over_time("error.png", "position error |(X, Y) - (X_d, Y_d)|", "error [mm]", "error", 1e3)
-    over_time("speed.png", "absolute speed", "speed [m/s]", "speed", 1.0, desired="speed_d")
-    for r in results:
-        r.series["phi"] = r.series["pose"][:, 2]
-        r.series["phi_d"] = r.series["pose_d"][:, 2]
-    over_time("heading.png", "heading phi", "phi [deg]", "phi", 180 / math.pi, desired="phi_d")
-
-    def per_bag(name: str, title: str, ylabel: str, tkey: str, ykey: str, *, scale: float, legend: str) -> None:
-        have = [r for r in results if ykey in r.series]
-        if not have:
-            return
-        fig, axes = plt.subplots(len(have), 1, figsize=(8, 3 * len(have)), squeeze=False, sharex=True)
-        for ax, r in zip(axes[:, 0], have, strict=True):
-            y = r.series[ykey]
-            for c in range(y.shape[1]):
-                ax.plot(r.series[tkey], y[:, c] * scale, lw=1.0, label=f"{legend}{c}")
-            ax.set(ylabel=ylabel, title=f"{title}: {r.label}")
-            ax.grid(alpha=0.3)
-            ax.legend(fontsize="small", ncol=4)
-        axes[-1, 0].set_xlabel("time in the tracking window [s]")
-        save(fig, name)
-
-    per_bag(
-        "casters.png",
-        "absolute caster headings alpha",
-        "alpha [deg]",
-        "t",
-        "alpha",
-        scale=180 / math.pi,
-        legend="caster ",
-    )
-    per_bag("torques.png", "wheel torque commands", "torque [N m]", "tau_t", "tau", scale=1.0, legend="wheel ")
-    return paths
 
 
 def _parser() -> argparse.ArgumentParser:

@@ -176,7 +176,7 @@ class BagReader:
             self.damage += [d for d in scan.damage if d not in self.damage]
             return self._from_scan(scan, counts, spans)
         summary = check.summary
-        for meta in self._metadata_records(path, check):
+        for meta in _metadata_records(path, check, self.damage):
             self.metadata.setdefault(meta.name, {}).update(meta.metadata)
         if not summary.chunk_indexes and summary.statistics is not None and summary.statistics.message_count:
             source: _Source = None  # messages outside chunks
@@ -211,19 +211,6 @@ class BagReader:
         for meta in scan.metadata:
             self.metadata.setdefault(meta.name, {}).update(meta.metadata)
         return scan, scan.schemas, scan.channels
-
-    def _metadata_records(self, path: Path, check: FileCheck) -> list[Metadata]:
-        """Read the metadata records of a complete file through its index; a damaged one goes to ``damage``."""
-        out = []
-        with path.open("rb") as f:
-            for index in check.summary.metadata_indexes:
-                try:
-                    out.append(read_metadata_at(f, index.offset, index.length))
-                except Exception as exc:  # noqa: BLE001  (any parse error of a damaged record)
-                    self.damage.append(Damage(path.name, index.offset, index.length, "metadata record",
-                                              f"metadata record {index.name!r} does not parse ({exc})",
-                                              message_count=0))
-        return out
 
     def _scan_truncated(self, path: Path, size: int) -> McapScan:
         """Scan a file without footer if truncated files are allowed, else raise :class:`BagTruncatedError`."""
@@ -338,7 +325,8 @@ class BagReader:
             yield from map(wrap, selected)
             return
         if source is None:  # messages outside chunks (not written by this package)
-            yield from self._seeking_messages(path, wanted, (start_ns, stop_ns), keep, wrap)
+            topic_list = None if wanted is None else [t for t in wanted if t in self.topics]
+            yield from _seeking_messages(path, topic_list, (start_ns, stop_ns), keep, wrap)
             return
         ids = {c for c, t in ctopics.items() if wanted is None or t in wanted}
         chunks = [
@@ -348,23 +336,6 @@ class BagReader:
             and (stop_ns is None or c.message_start_time < stop_ns)
         ]
         yield from map(wrap, _chunk_messages(path, chunks, keep))
-
-    def _seeking_messages(self, path: Path, wanted: set[str] | None, window: tuple[int | None, int | None],
-                          keep: Any, wrap: Any) -> Iterator[BagMessage]:
-        start_ns, stop_ns = window
-        with path.open("rb") as f:
-            reader = SeekingReader(f)
-            topic_list = None if wanted is None else [t for t in wanted if t in self.topics]
-            if topic_list == []:
-                return
-            for _schema, _channel, m in reader.iter_messages(
-                topics=topic_list,
-                start_time=start_ns,
-                end_time=stop_ns,
-                log_time_order=True,
-            ):
-                if keep(m):
-                    yield wrap(m)
 
     def decode(self, message: BagMessage) -> Any:
         """Deserialize a message with the rosbags typestore (types unknown to it come from the bag)."""
@@ -406,3 +377,28 @@ def _chunk_messages(path: Path, chunks: list[ChunkIndex], keep: Any) -> Iterator
             if heap:
                 yield heapq.heappop(heap)[2]
 
+
+def _metadata_records(path: Path, check: FileCheck, damage: list[Damage]) -> list[Metadata]:
+    """Read the metadata records of a complete file through its index; a damaged one goes to ``damage``."""
+    out = []
+    with path.open("rb") as f:
+        for index in check.summary.metadata_indexes:
+            try:
+                out.append(read_metadata_at(f, index.offset, index.length))
+            except Exception as exc:  # noqa: BLE001  (any parse error of a damaged record)
+                damage.append(Damage(path.name, index.offset, index.length, "metadata record",
+                                     f"metadata record {index.name!r} does not parse ({exc})", message_count=0))
+    return out
+
+
+def _seeking_messages(path: Path, topics: list[str] | None, window: tuple[int | None, int | None],
+                      keep: Any, wrap: Any) -> Iterator[BagMessage]:
+    """Messages of a file whose messages are not in chunks, through the ``mcap`` seeking reader."""
+    if topics == []:
+        return
+    with path.open("rb") as f:
+        for _schema, _channel, m in SeekingReader(f).iter_messages(
+            topics=topics, start_time=window[0], end_time=window[1], log_time_order=True
+        ):
+            if keep(m):
+                yield wrap(m)
