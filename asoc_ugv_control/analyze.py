@@ -26,8 +26,16 @@ commands (the message has no header), with the jitter of their send (publish) ti
 (the controller's own timing, without the recorder's); the physics/publish rate from the
 ``/odom`` header stamps. Jitter is the standard deviation of the period [ms].
 
-Exit codes: 0 success, 1 a bag is missing, empty, truncated, not MCAP or lacks a needed
-topic (the message names the bag and what is missing), 2 bad arguments.
+Corners: from the goal path's geometry (``/controller/plan``, else ``/path``: interior poses
+where the direction turns by more than 20 degrees), timed where the reference passes them;
+without a path in the bag, from the reference's turning rate (noted).
+
+Integrity: a damaged bag (a chunk, the data section or the summary fails its CRC) is refused
+with a message naming the damaged chunk, its topics and time range (exit 1), unless
+``--skip-damaged``: then it is analysed without the damaged chunks (noted).
+
+Exit codes: 0 success, 1 a bag is missing, empty, truncated, damaged, not MCAP or lacks a
+needed topic (the message names the bag and what is missing), 2 bad arguments.
 """
 
 from __future__ import annotations
@@ -38,24 +46,26 @@ import math
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from asoc_ugv_sim import interface
 from asoc_ugv_sim.bag import BagEmptyError, BagError, BagReader, BagTopicError
+from asoc_ugv_sim.bag.integrity import describe_damage
 from asoc_ugv_sim.bag.views import (
     read_float64_arrays,
     read_joint_states,
     read_odometry,
+    read_paths,
     read_strings,
     read_times,
     read_vector3_stamped,
 )
 from asoc_ugv_sim.model import wrap_angle as wrap
 
+from .analyze_plots import write_plots
 from .bag_animation import add_animation_arguments, write_animations
-from .metrics import MetricsError, tracking_metrics
+from .metrics import MetricsError, corner_times_from_points, path_corners, tracking_metrics
 
 __all__ = [
     "NEEDED_TOPICS",
@@ -229,15 +239,22 @@ def _desired_speed(custom: dict[str, str], r_vel: np.ndarray, notes: list[str]) 
 
 
 def _controller_errors(reader: BagReader, *, base_stamp_ns: int, window: tuple[float, float]) -> dict[str, float]:
-    """RMS position [m] and heading [rad] errors of the controller's own topic in the window [stamp s]."""
+    """RMS position [m] and heading [rad] errors of the controller's own topic in the window [stamp s].
+
+    One sample per state: the error is stamped with the stamp of the state it was computed from,
+    and of the control ticks that used one state (in wall mode, a tick that found no newer
+    /odom) the first is taken, as the recomputed error takes the first reference of a stamp.
+    """
     te = read_vector3_stamped(reader, interface.TRACKING_ERROR_TOPIC)
-    te_t = (te.stamp_ns - base_stamp_ns) * _NS
+    idx = _strictly_increasing(te.stamp_ns)
+    te_t = (te.stamp_ns[idx] - base_stamp_ns) * _NS
+    vec = te.vector[idx]
     w = (te_t >= window[0]) & (te_t <= window[1])
     if not np.any(w):
         return {}
     return {
-        "controller_rms_position_error_m": float(np.sqrt(np.mean(te.vector[w, 0] ** 2 + te.vector[w, 1] ** 2))),
-        "controller_rms_heading_error_rad": float(np.sqrt(np.mean(wrap(te.vector[w, 2]) ** 2))),
+        "controller_rms_position_error_m": float(np.sqrt(np.mean(vec[w, 0] ** 2 + vec[w, 1] ** 2))),
+        "controller_rms_heading_error_rad": float(np.sqrt(np.mean(wrap(vec[w, 2]) ** 2))),
     }
 
 
@@ -251,6 +268,7 @@ def _tracking_metrics(
     velocity_d: np.ndarray,
     desired_speed: float,
     alpha: np.ndarray | None,
+    corner_times: np.ndarray | None = None,
 ) -> tuple[dict[str, float], tuple[float, float] | None]:
     """Tracking metrics, with each caster's swing time, and the cruise interval [stamp s] (None if none).
 
@@ -265,7 +283,7 @@ def _tracking_metrics(
     at_peak = np.flatnonzero(speed_d >= 0.99 * float(np.max(speed_d))) if np.max(speed_d) > 0 else np.zeros(0, int)
     cruise = (float(t[at_peak[0]]), float(t[at_peak[-1]])) if at_peak.size >= 2 else None  # noqa: PLR2004 (a cruise is from one sample to another)
     try:
-        common = {"velocity_d": velocity_d, "speed_window": cruise}
+        common = {"velocity_d": velocity_d, "speed_window": cruise, "corner_times": corner_times}
         m = tracking_metrics(t, pose, pose_d, velocity, desired_speed=desired_speed, alpha=alpha, **common)
         if alpha is not None:
             swings = [
@@ -282,6 +300,40 @@ def _tracking_metrics(
         msg = f"{path}: {exc}"
         raise AnalysisError(msg) from exc
     return m, cruise
+
+
+def _reference_at(
+    t: np.ndarray, r_stamp: np.ndarray, r_pose: np.ndarray, r_vel: np.ndarray, pose: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Interpolate the reference pose and inertial velocity (T, 3) to the stamps ``t`` [s] of ``pose``."""
+    pose_d = np.column_stack([np.interp(t, r_stamp, r_pose[:, k]) for k in range(3)])
+    velocity_d = np.column_stack([np.interp(t, r_stamp, r_vel[:, k]) for k in range(3)])
+    # The controller may keep phi within (-pi, pi] and the odometry unwrapped: compare mod 2 pi.
+    pose_d[:, 2] = pose[:, 2] - wrap(pose[:, 2] - pose_d[:, 2])
+    return pose_d, velocity_d
+
+
+def _path_corner_times(
+    reader: BagReader, t: np.ndarray, pose_d: np.ndarray, *, log_end_ns: int, notes: list[str]
+) -> np.ndarray | None:
+    """Time [stamp s] the goal path's corners, where the reference passes them; None without a path.
+
+    The goal is the controller's ``/controller/plan`` (the path it accepted), else ``/path``:
+    the last one received before the window's end ``log_end_ns`` [ns].
+    """
+    for topic in (interface.PLAN_TOPIC, interface.PATH_TOPIC):
+        info = reader.topics.get(topic)
+        if info is None or info.message_count == 0 or info.msgtype != "nav_msgs/msg/Path":
+            continue
+        log_ns, paths = read_paths(reader, topic)
+        before = np.flatnonzero(log_ns <= log_end_ns)
+        poses = paths[int(before[-1]) if before.size else 0]
+        corners = path_corners(poses)
+        times = corner_times_from_points(t, pose_d, corners)
+        notes.append(f"corners from the path on {topic}: {corners.shape[0]} in the path, {times.size} passed")
+        return times
+    notes.append(f"no {interface.PLAN_TOPIC} or {interface.PATH_TOPIC}: corners found from the reference's turning")
+    return None
 
 
 def _torque_metrics(
@@ -335,6 +387,7 @@ def analyze_bag(  # noqa: PLR0915 (one pass over the open bag; its parts are the
     *,
     desired_speed: float | None = None,
     torque_limit: float | None = None,
+    skip_damaged: bool = False,
 ) -> BagAnalysis:
     """Metrics of one bag (see the module docstring).
 
@@ -350,6 +403,9 @@ def analyze_bag(  # noqa: PLR0915 (one pass over the open bag; its parts are the
     torque_limit
         Torque limit [N m] for the saturation count (default: metadata ``torque_limit``;
         without one the count is not computed).
+    skip_damaged
+        Analyse a damaged bag without its damaged chunks (noted), instead of raising
+        :class:`~asoc_ugv_sim.bag.BagCorruptError`.
 
     Raises
     ------
@@ -358,7 +414,9 @@ def analyze_bag(  # noqa: PLR0915 (one pass over the open bag; its parts are the
         (:class:`BagTopicError`, naming it), or no overlap of odometry and reference.
     """
     notes: list[str] = []
-    with BagReader(path) as reader:
+    with BagReader(path, skip_damaged=skip_damaged) as reader:
+        if reader.damage:
+            notes.append(f"skipped: {describe_damage(reader.damage, reader.start_ns)}")
         absent = _absent_topics(reader, path)
         notes += [f"{t} not in the bag" for t in absent]
         custom = reader.custom_data
@@ -387,12 +445,8 @@ def analyze_bag(  # noqa: PLR0915 (one pass over the open bag; its parts are the
         t = o_stamp[in_win]
         pose = odom.pose[sel]
         velocity = odom.velocity_inertial()[sel]
-        r_pose = ref.pose[r_idx]
         r_vel = ref.velocity_inertial()[r_idx]
-        pose_d = np.column_stack([np.interp(t, r_stamp, r_pose[:, k]) for k in range(3)])
-        velocity_d = np.column_stack([np.interp(t, r_stamp, r_vel[:, k]) for k in range(3)])
-        # The controller may keep phi within (-pi, pi] and the odometry unwrapped: compare mod 2 pi.
-        pose_d[:, 2] = pose[:, 2] - wrap(pose[:, 2] - pose_d[:, 2])
+        pose_d, velocity_d = _reference_at(t, r_stamp, ref.pose[r_idx], r_vel, pose)
 
         if desired_speed is None:
             desired_speed = _desired_speed(custom, r_vel, notes)
@@ -408,8 +462,11 @@ def analyze_bag(  # noqa: PLR0915 (one pass over the open bag; its parts are the
             if alpha is not None:
                 series["alpha"] = alpha
 
+        log_end_ns = base_log + round(float(np.interp(hi, o_stamp, o_log)) * 1e9)
+        corner_times = _path_corner_times(reader, t, pose_d, log_end_ns=log_end_ns, notes=notes)
         m, cruise = _tracking_metrics(
-            path, t, pose, pose_d, velocity, velocity_d=velocity_d, desired_speed=desired_speed, alpha=alpha
+            path, t, pose, pose_d, velocity, velocity_d=velocity_d, desired_speed=desired_speed, alpha=alpha,
+            corner_times=corner_times,
         )
         m["desired_speed_mps"] = float(desired_speed)
         if cruise is not None:
@@ -421,18 +478,9 @@ def analyze_bag(  # noqa: PLR0915 (one pass over the open bag; its parts are the
 
         # Torques and the control rate, on the window mapped to receive time.
         if interface.COMMAND_TOPIC not in absent:
-            _torque_metrics(
-                reader,
-                m,
-                series,
-                notes,
-                log_window=(float(np.interp(lo, o_stamp, o_log)), float(np.interp(hi, o_stamp, o_log))),
-                base_log_ns=base_log,
-                odom_log_s=o_log,
-                odom_stamp_s=o_stamp,
-                lo=lo,
-                torque_limit=torque_limit,
-            )
+            log_window = (float(np.interp(lo, o_stamp, o_log)), float(np.interp(hi, o_stamp, o_log)))
+            _torque_metrics(reader, m, series, notes, log_window=log_window, base_log_ns=base_log, odom_log_s=o_log,
+                            odom_stamp_s=o_stamp, lo=lo, torque_limit=torque_limit)
         for key, value in period_stats(o_stamp[in_win]).items():
             m[f"odom_{key}"] = value
         m["odom_receive_jitter_ms"] = period_stats(o_log[in_win])["jitter_ms"]
@@ -524,90 +572,6 @@ def write_json(results: list[BagAnalysis], path: Path) -> None:
     path.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
 
 
-def write_plots(results: list[BagAnalysis], out: Path) -> list[Path]:
-    """PNG plots (XY, error, speed, heading, casters, torques) with every bag; returns the paths."""
-    import matplotlib as mpl  # noqa: PLC0415 (plotting stays out of the analysis: matplotlib is slow to import)
-
-    mpl.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415 (after mpl.use: the backend is chosen first)
-
-    paths: list[Path] = []
-
-    def save(fig: Any, name: str) -> None:
-        fig.tight_layout()
-        p = out / name
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
-        paths.append(p)
-
-    fig, ax = plt.subplots(figsize=(6.5, 6))
-    for k, r in enumerate(results):
-        s = r.series
-        if k == 0:
-            ax.plot(s["pose_d"][:, 0], s["pose_d"][:, 1], "k--", lw=1.2, label="desired")
-        ax.plot(s["pose"][:, 0], s["pose"][:, 1], lw=1.2, label=r.label)
-    ax.set(xlabel="X [m]", ylabel="Y [m]", title="path: desired vs actual", aspect="equal")
-    ax.grid(alpha=0.3)
-    ax.legend()
-    save(fig, "xy.png")
-
-    def over_time(
-        name: str, title: str, ylabel: str, key: str, scale: float = 1.0, *, desired: str | None = None
-    ) -> None:
-        fig, ax = plt.subplots(figsize=(8, 4))
-        for r in results:
-            s = r.series
-            (line,) = ax.plot(s["t"], s[key] * scale, lw=1.1, label=r.label)
-            if desired is not None:
-                several = len(results) > 1
-                ax.plot(
-                    s["t"],
-                    s[desired] * scale,
-                    "--",
-                    lw=1.0,
-                    color=line.get_color() if several else "k",
-                    label=f"{r.label} desired" if several else "desired",
-                )
-        ax.set(xlabel="time in the tracking window [s]", ylabel=ylabel, title=title)
-        ax.grid(alpha=0.3)
-        ax.legend()
-        save(fig, name)
-
-    over_time("error.png", "position error |(X, Y) - (X_d, Y_d)|", "error [mm]", "error", 1e3)
-    over_time("speed.png", "absolute speed", "speed [m/s]", "speed", 1.0, desired="speed_d")
-    for r in results:
-        r.series["phi"] = r.series["pose"][:, 2]
-        r.series["phi_d"] = r.series["pose_d"][:, 2]
-    over_time("heading.png", "heading phi", "phi [deg]", "phi", 180 / math.pi, desired="phi_d")
-
-    def per_bag(name: str, title: str, ylabel: str, tkey: str, ykey: str, *, scale: float, legend: str) -> None:
-        have = [r for r in results if ykey in r.series]
-        if not have:
-            return
-        fig, axes = plt.subplots(len(have), 1, figsize=(8, 3 * len(have)), squeeze=False, sharex=True)
-        for ax, r in zip(axes[:, 0], have, strict=True):
-            y = r.series[ykey]
-            for c in range(y.shape[1]):
-                ax.plot(r.series[tkey], y[:, c] * scale, lw=1.0, label=f"{legend}{c}")
-            ax.set(ylabel=ylabel, title=f"{title}: {r.label}")
-            ax.grid(alpha=0.3)
-            ax.legend(fontsize="small", ncol=4)
-        axes[-1, 0].set_xlabel("time in the tracking window [s]")
-        save(fig, name)
-
-    per_bag(
-        "casters.png",
-        "absolute caster headings alpha",
-        "alpha [deg]",
-        "t",
-        "alpha",
-        scale=180 / math.pi,
-        legend="caster ",
-    )
-    per_bag("torques.png", "wheel torque commands", "torque [N m]", "tau_t", "tau", scale=1.0, legend="wheel ")
-    return paths
-
-
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="analyze",
@@ -629,6 +593,8 @@ def _parser() -> argparse.ArgumentParser:
         "--torque-limit", type=float, help="torque limit [N m] for the saturation count (default: bag metadata)"
     )
     p.add_argument("--no-plots", action="store_true", help="do not write PNG plots")
+    p.add_argument("--skip-damaged", action="store_true",
+                   help="analyse a damaged bag without its damaged chunks (default: refuse it, exit 1)")
     add_animation_arguments(p)
     return p
 
@@ -654,6 +620,7 @@ def main(argv: list[str] | None = None) -> int:
                     args.labels[k] if args.labels else None,
                     desired_speed=args.desired_speed,
                     torque_limit=args.torque_limit,
+                    skip_damaged=args.skip_damaged,
                 ),
             )
         except BagError as exc:

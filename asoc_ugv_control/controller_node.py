@@ -369,6 +369,7 @@ class ControllerNode(Node):
         self._pub_ref = self.create_publisher(Odometry, "~/reference", out)
         self._pub_err = self.create_publisher(Vector3Stamped, "~/tracking_error", out)
         self._pub_status = self.create_publisher(String, "~/status", latched)
+        self._pub_plan = self.create_publisher(Path, interface.PLAN, latched)  # the accepted path, for bags
         self._pub_diag = self.create_publisher(DiagnosticArray, interface.DIAGNOSTICS, out)
         self._subscribe(qos, latched)
         self._watch = PublisherWatch(self, (interface.ODOM, interface.JOINT_STATES, interface.PATH))
@@ -472,6 +473,7 @@ class ControllerNode(Node):
         if why is not None:
             self.get_logger().error(f"path rejected: {why}")
             return PreparedPath(why=why)
+        self._pub_plan.publish(data)  # raw: the path as received, on the latched ~/plan
         self._log(describe_path(path.poses, path.stamps, self.config.nominal_speed))
         return PreparedPath(poses=path.poses, stamps=path.stamps)
 
@@ -533,9 +535,13 @@ class ControllerNode(Node):
             self._publish_torque(self._zero)
             return
         self._publish_torque(tau)
-        fill_reference(self._ref_msg, now_ns, ref)
+        # Stamped with the state's time, not the tick's: the reference is what the state of that
+        # stamp was compared with (in wall mode the latest /odom is up to one publish period older
+        # than the tick), so /controller/reference pairs with /odom as the error does. Lock-step: equal.
+        state_ns = stamp_to_ns(self._odom.header.stamp) if self._odom is not None else now_ns
+        fill_reference(self._ref_msg, state_ns, ref)
         self._pub_ref.publish(self._ref_msg)
-        fill_error(self._err_msg, now_ns, state.pose, ref)
+        fill_error(self._err_msg, state_ns, state.pose, ref)
         self._pub_err.publish(self._err_msg)
 
     def _law(self, state: MeasuredState, ref: Reference) -> np.ndarray:
