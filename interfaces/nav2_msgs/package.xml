@@ -1,0 +1,30 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>nav2_msgs</name>
+  <version>0.1.0</version>
+  <description>
+    nav2_msgs/action/FollowPath only, for environments where ROS 2 comes from its PyPI wheels
+    (which have no nav2_msgs). action/FollowPath.action is copied verbatim from the jazzy branch
+    of ros-navigation/navigation2 (nav2_msgs, Apache-2.0 license), so the type hash is the real
+    one. Never built where the real nav2_msgs is installed.
+  </description>
+  <maintainer email="maintainers@asoc-ugv.dev">asoc_ugv maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <buildtool_depend>ament_cmake</buildtool_depend>
+  <buildtool_depend>rosidl_default_generators</buildtool_depend>
+
+  <depend>builtin_interfaces</depend>
+  <depend>std_msgs</depend>
+  <depend>nav_msgs</depend>
+  <depend>action_msgs</depend>
+
+  <exec_depend>rosidl_default_runtime</exec_depend>
+
+  <member_of_group>rosidl_interface_packages</member_of_group>
+
+  <export>
+    <build_type>ament_cmake</build_type>
+  </export>
+</package>

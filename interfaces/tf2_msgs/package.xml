@@ -1,0 +1,28 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>tf2_msgs</name>
+  <version>0.1.0</version>
+  <description>
+    tf2_msgs/msg/TFMessage only, the type of /tf and /tf_static, for environments where ROS 2
+    comes from its PyPI wheels (which have no tf2_msgs). msg/TFMessage.msg is copied verbatim
+    from the jazzy branch of ros2/geometry2 (tf2_msgs, BSD license), so the type hash is the
+    real one. Never built where the real tf2_msgs is installed.
+  </description>
+  <maintainer email="maintainers@asoc-ugv.dev">asoc_ugv maintainers</maintainer>
+  <license>BSD-3-Clause</license>
+
+  <buildtool_depend>ament_cmake</buildtool_depend>
+  <buildtool_depend>rosidl_default_generators</buildtool_depend>
+
+  <depend>builtin_interfaces</depend>
+  <depend>geometry_msgs</depend>
+
+  <exec_depend>rosidl_default_runtime</exec_depend>
+
+  <member_of_group>rosidl_interface_packages</member_of_group>
+
+  <export>
+    <build_type>ament_cmake</build_type>
+  </export>
+</package>
