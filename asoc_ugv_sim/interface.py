@@ -10,6 +10,7 @@ from __future__ import annotations
 
 __all__ = [
     "BASE_FRAME",
+    "CHASSIS_FRAME",
     "CLOCK_TOPIC",
     "COMMAND",
     "COMMAND_TOPIC",
@@ -25,13 +26,19 @@ __all__ = [
     "REFERENCE_FRAME",
     "REFERENCE_TOPIC",
     "RESET_TOPIC",
+    "ROBOT_DESCRIPTION",
+    "ROBOT_DESCRIPTION_TOPIC",
     "STATUS_TOPIC",
+    "TF_STATIC_TOPIC",
+    "TF_TOPIC",
     "TRACKING_ERROR_TOPIC",
     "WHEEL_ODOM",
     "WHEEL_ODOM_TOPIC",
     "WHEEL_SIDES",
+    "caster_frame_names",
     "joint_names",
     "swivel_joint_names",
+    "wheel_frame_names",
     "wheel_joint_names",
 ]
 
@@ -42,6 +49,7 @@ JOINT_STATES = "joint_states"  # sensor_msgs/JointState
 COMMAND = "wheel_torque_controller/commands"  # std_msgs/Float64MultiArray, 2n wheel torques [N m]
 PATH = "path"  # nav_msgs/Path, transient local
 DIAGNOSTICS = "diagnostics"  # diagnostic_msgs/DiagnosticArray
+ROBOT_DESCRIPTION = "robot_description"  # std_msgs/String, the URDF, transient local (as robot_state_publisher)
 
 # Absolute names of a vehicle at the root (what a bag of the main job holds).
 ODOM_TOPIC = "/" + ODOM
@@ -50,16 +58,21 @@ JOINT_STATES_TOPIC = "/" + JOINT_STATES
 COMMAND_TOPIC = "/" + COMMAND
 PATH_TOPIC = "/" + PATH
 DIAGNOSTICS_TOPIC = "/" + DIAGNOSTICS
+ROBOT_DESCRIPTION_TOPIC = "/" + ROBOT_DESCRIPTION
 CLOCK_TOPIC = "/clock"  # rosgraph_msgs/Clock, always absolute
 REFERENCE_TOPIC = "/controller/reference"  # the controller's private ~/reference
 TRACKING_ERROR_TOPIC = "/controller/tracking_error"  # ~/tracking_error
 STATUS_TOPIC = "/controller/status"  # ~/status
 RESET_TOPIC = "/simulator/reset"  # the simulator's private ~/reset service
+# tf2_msgs/TFMessage, always absolute (as tf2_ros): the vehicles of a fleet share them, told apart by frame prefixes.
+TF_TOPIC = "/tf"
+TF_STATIC_TOPIC = "/tf_static"  # transient local
 
 # Frames (REP 105).
 ODOM_FRAME = "odom"
 BASE_FRAME = "base_link"
 REFERENCE_FRAME = "base_link_desired"  # child frame of /controller/reference
+CHASSIS_FRAME = "chassis"  # the body above base_link, at the wheel axle height (URDF, /tf_static)
 
 WHEEL_SIDES = ("right", "left")  # order of a caster's two wheels in every 2n vector
 
@@ -77,3 +90,13 @@ def wheel_joint_names(n: int) -> list[str]:
 def joint_names(n: int) -> list[str]:
     """Every joint of ``/joint_states``, in the order the simulator publishes them: swivels, then wheels."""
     return swivel_joint_names(n) + wheel_joint_names(n)
+
+
+def caster_frame_names(n: int) -> list[str]:
+    """Name the n caster links (URDF) and frames (/tf), each the child of its swivel joint, caster 0 first."""
+    return [f"caster{i}_link" for i in range(n)]
+
+
+def wheel_frame_names(n: int) -> list[str]:
+    """Name the 2n wheel links (URDF) and frames (/tf), in the order of :func:`wheel_joint_names`."""
+    return [name.removesuffix("_joint") + "_link" for name in wheel_joint_names(n)]

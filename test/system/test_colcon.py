@@ -35,7 +35,8 @@ import pytest
 REPO = Path(__file__).resolve().parents[2]
 PACKAGE = "asoc_ugv"
 PYTHON = f"python{sys.version_info.major}.{sys.version_info.minor}"
-COPIED = ("package.xml", "setup.py", "setup.cfg", "resource", "config", "asoc_ugv_sim", "asoc_ugv_control", "launch")
+COPIED = ("package.xml", "setup.py", "setup.cfg", "resource", "config", "urdf", "asoc_ugv_sim", "asoc_ugv_control",
+          "launch")
 BUILD_TIMEOUT = 300.0  # [s] a build takes ~2 s here; generous for a loaded 2-core machine
 HELP_TIMEOUT = 120.0  # [s] for all --help runs together (in parallel; each imports numpy/rclpy)
 
@@ -156,6 +157,7 @@ def test_install_layout(workspace: Workspace) -> None:
     assert (prefix / "share" / "ament_index" / "resource_index" / "packages" / PACKAGE).is_file()
     assert (share / "package.xml").read_bytes() == (REPO / "package.xml").read_bytes()
     assert (share / "config" / "asoc_ugv.yaml").read_bytes() == (REPO / "config" / "asoc_ugv.yaml").read_bytes()
+    assert (share / "urdf" / "asoc_ugv.urdf").read_bytes() == (REPO / "urdf" / "asoc_ugv.urdf").read_bytes()
     # the hooks of the generated environment
     assert (share / "package.bash").is_file()
     assert (share / "hook" / "ament_prefix_path.dsv").is_file()
