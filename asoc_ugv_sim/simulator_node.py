@@ -12,7 +12,13 @@ ros2_control's forward effort controller takes them) and publishes
   :class:`asoc_ugv_sim.wheel_odometry.WheelOdometry`);
 * ``/joint_states`` (sensor_msgs/JointState): n swivel joints (``alpha_i - phi``
   wrapped, rate, effort 0) then 2n wheel joints (angle, rate, applied torque);
-* ``/clock`` in the ``sim`` and ``lockstep`` time modes; ``/diagnostics``.
+* ``/clock`` in the ``sim`` and ``lockstep`` time modes; ``/diagnostics``;
+* ``/tf`` (tf2_msgs/TFMessage) with every state, same stamp: ``odom`` -> ``base_link``
+  (ground truth, or the wheel odometry with ``tf_odometry: wheel``) and every moving
+  joint (swivels, wheels); ``/tf_static`` (``base_link`` -> ``chassis``) and
+  ``robot_description`` (std_msgs/String, the URDF of :mod:`asoc_ugv_sim.urdf`), both
+  transient local, once; ``tf_frame_prefix`` goes before every frame (a fleet). The
+  transforms are ROS-free, in :mod:`asoc_ugv_sim.transforms`.
 
 Service ``/simulator/reset`` (std_srvs/Trigger): back to the initial pose, at rest.
 
@@ -53,16 +59,19 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import TransformStamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock as RosClock
 from rclpy.clock import ClockType
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
+from tf2_msgs.msg import TFMessage
 
 from . import interface
 from .command_gate import CommandGate, CommandTimeout
@@ -71,11 +80,14 @@ from .model import AsocModel, wrap_angle
 from .node_params import config_help, declare_config, declare_vehicle_params, param, vehicle_help
 from .node_runtime import run_node
 from .params import ParameterError
+from .transforms import Transform, static_transforms, vehicle_transforms
+from .urdf import UrdfError, vehicle_urdf
 from .wheel_odometry import WheelOdometry
 
 __all__ = ["SimulatorConfig", "SimulatorNode", "main"]
 
 TIME_MODES = ("wall", "sim", "lockstep")
+TF_ODOMETRY = ("ground_truth", "wheel")
 _RTF_WARN = 0.95  # wall/sim: /diagnostics warns below this real-time factor
 
 
@@ -115,6 +127,12 @@ class SimulatorConfig:
                                "falls behind real time (slips)", unit="s", lo=0.01, hi=10.0)
     diagnostics_period: float = param(1.0, "period of /diagnostics", unit="s", lo=0.1, hi=3600.0)
     log_period: float = param(10.0, "period of the status log line (0: never)", unit="s", lo=0.0, hi=3600.0)
+    publish_tf: bool = param(True, "publish /tf with every state, /tf_static and robot_description (false: leave "
+                             "them to robot_state_publisher on /joint_states)")
+    tf_odometry: str = param("ground_truth", "pose of odom -> base_link on /tf: ground_truth (as /odom) or wheel "
+                             "(as /wheel_odom)", choices=TF_ODOMETRY)
+    tf_frame_prefix: str = param("", "put before every frame of /tf, /tf_static, robot_description, /odom and "
+                                 "/wheel_odom, e.g. robot1/ for a fleet (a '/' is added at the end)")
 
     def __post_init__(self) -> None:
         steps = self.lockstep_period * self.physics_rate
@@ -128,6 +146,12 @@ class SimulatorConfig:
                 f"publish_rate/clock_rate: must not exceed physics_rate ({self.physics_rate:g} Hz), "
                 f"got {self.tick_rate:g} Hz"
             )
+
+    @property
+    def frame_prefix(self) -> str:
+        """``tf_frame_prefix`` as frame names take it: no leading '/', one trailing '/' unless empty."""
+        prefix = self.tf_frame_prefix.strip("/")
+        return prefix + "/" if prefix else ""
 
     @property
     def substeps(self) -> int:
@@ -205,11 +229,11 @@ class _Pacer:
         self.max_lateness = 0.0
 
 
-def _odometry_message() -> Odometry:
-    """Make an Odometry message in ``odom`` -> ``base_link`` (REP 105), to be refilled."""
+def _odometry_message(prefix: str = "") -> Odometry:
+    """Make an Odometry message in ``odom`` -> ``base_link`` (REP 105, ``prefix`` before both), to be refilled."""
     msg = Odometry()
-    msg.header.frame_id = interface.ODOM_FRAME
-    msg.child_frame_id = interface.BASE_FRAME
+    msg.header.frame_id = prefix + interface.ODOM_FRAME
+    msg.child_frame_id = prefix + interface.BASE_FRAME
     return msg
 
 
@@ -226,6 +250,62 @@ def _fill_odometry(msg: Odometry, stamp_ns: int, pose: Sequence[float], twist: S
     t.linear.x = float(twist[0])
     t.linear.y = float(twist[1])
     t.angular.z = float(twist[2])
+
+
+def _tf_message(transforms: Sequence[Transform]) -> TFMessage:
+    """Make a TFMessage with one TransformStamped per transform (frames set), to be refilled by :func:`_fill_tf`."""
+    msg = TFMessage()
+    for t in transforms:
+        stamped = TransformStamped(child_frame_id=t.child)
+        stamped.header.frame_id = t.parent
+        msg.transforms.append(stamped)
+    return msg
+
+
+def _fill_tf(msg: TFMessage, stamp_ns: int, transforms: Sequence[Transform]) -> None:
+    """Stamp every transform of ``msg`` with ``stamp_ns`` and set its translation [m] and rotation (same order)."""
+    stamp = ns_to_stamp(stamp_ns, Time())
+    for stamped, t in zip(msg.transforms, transforms, strict=True):
+        stamped.header.stamp = stamp
+        v, q = stamped.transform.translation, stamped.transform.rotation
+        v.x, v.y, v.z = t.translation
+        q.x, q.y, q.z, q.w = t.rotation
+
+
+class _TfOutput:
+    """The vehicle seen by the ROS ecosystem: ``robot_description``, ``/tf_static`` (once) and ``/tf`` (each state).
+
+    ``robot_description`` and ``/tf_static`` are reliable, transient local, depth 1, as
+    robot_state_publisher and tf2_ros's static broadcaster offer them: a late subscriber
+    (RViz) still gets them. ``/tf`` keeps ``depth`` samples like the other state topics.
+    """
+
+    def __init__(self, node: Node, model: AsocModel, prefix: str, depth: int, stamp_ns: int) -> None:
+        self._model = model
+        self._prefix = prefix
+        latched = QoSProfile(
+            depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+        )
+        self._pub_description = node.create_publisher(String, interface.ROBOT_DESCRIPTION, latched)
+        try:
+            self._pub_description.publish(String(data=vehicle_urdf(model.params, prefix=prefix)))
+        except UrdfError as exc:  # the model runs with any inertias; a URDF needs the wheels' share below J_C
+            node.get_logger().warning(f"no {interface.ROBOT_DESCRIPTION}: {exc}")
+        static = static_transforms(model.params, prefix)
+        self._pub_static = node.create_publisher(TFMessage, interface.TF_STATIC_TOPIC, latched)
+        static_msg = _tf_message(static)
+        _fill_tf(static_msg, stamp_ns, static)
+        self._pub_static.publish(static_msg)
+        self._pub = node.create_publisher(
+            TFMessage, interface.TF_TOPIC, QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
+        )
+        self._msg = _tf_message(vehicle_transforms(model, model.initial_state(), prefix=prefix))
+
+    def publish(self, stamp_ns: int, x: np.ndarray, base_pose: np.ndarray | None) -> None:
+        """Publish /tf at state ``x``; ``base_pose`` (X, Y, phi) replaces the state's pose in ``odom`` unless None."""
+        transforms = vehicle_transforms(self._model, x, base_pose=base_pose, prefix=self._prefix)
+        _fill_tf(self._msg, stamp_ns, transforms)
+        self._pub.publish(self._msg)
 
 
 def _fill_joints(msg: JointState, buf: np.ndarray, position: tuple[Any, np.ndarray], velocity: tuple[Any, np.ndarray],
@@ -339,8 +419,10 @@ class SimulatorNode(Node):
         self._pub_joints = self.create_publisher(JointState, interface.JOINT_STATES, out)
         self._pub_diag = self.create_publisher(DiagnosticArray, interface.DIAGNOSTICS, out)
         self._pub_clock = self.create_publisher(Clock, interface.CLOCK_TOPIC, out) if self._sim_stamps else None
-        self._odom_msg = _odometry_message()
-        self._wheel_odom_msg = _odometry_message()
+        self._odom_msg = _odometry_message(cfg.frame_prefix)
+        self._wheel_odom_msg = _odometry_message(cfg.frame_prefix)
+        self._tf = _TfOutput(self, self.model, cfg.frame_prefix, cfg.history_depth, self._stamp_ns()) \
+            if cfg.publish_tf else None
         self._joint_msg = JointState()
         self._joint_msg.name = interface.joint_names(self.n)
         self._clock_msg = Clock()
@@ -480,7 +562,7 @@ class SimulatorNode(Node):
         self._pub_clock.publish(self._clock_msg)  # type: ignore[union-attr]
 
     def _publish_state(self, clock: bool = True) -> None:
-        """Publish /clock (sim stamps), /joint_states, /wheel_odom and /odom for the current state."""
+        """Publish /clock (sim stamps), /joint_states, /wheel_odom, /odom and /tf for the current state."""
         stamp = self._stamp_ns()
         if clock and self._pub_clock is not None:
             self._publish_clock()
@@ -501,6 +583,8 @@ class SimulatorNode(Node):
         # ground truth, twist in base_link (REP 105)
         _fill_odometry(self._odom_msg, stamp, (pose[0], pose[1], phi), (cph * vx + sph * vy, -sph * vx + cph * vy, w))
         self._pub_odom.publish(self._odom_msg)
+        if self._tf is not None:
+            self._tf.publish(stamp, self._x, odo.pose if self.config.tf_odometry == "wheel" else None)
         self._last_publish_wall = time.monotonic()
 
     # -- diagnostics ---------------------------------------------------------------------------
@@ -556,7 +640,8 @@ usage: simulator [--help] [--ros-args --params-file config/asoc_ugv.yaml -p name
 The ASOC vehicle simulator node: ground truth {interface.ODOM_TOPIC}, {interface.WHEEL_ODOM_TOPIC}, \
 {interface.JOINT_STATES_TOPIC},
 torques in on {interface.COMMAND_TOPIC}, {interface.RESET_TOPIC}, {interface.DIAGNOSTICS_TOPIC},
-{interface.CLOCK_TOPIC} (sim, lockstep). See docs/ros_interface.md.
+{interface.CLOCK_TOPIC} (sim, lockstep), {interface.TF_TOPIC}, {interface.TF_STATIC_TOPIC}, \
+{interface.ROBOT_DESCRIPTION_TOPIC}. See docs/ros_interface.md.
 
 parameters:
 {config_help(SimulatorConfig)}

@@ -77,11 +77,6 @@ def _about_z(angle: float) -> Quaternion:
     return (0.0, 0.0, math.sin(half), math.cos(half))
 
 
-def _about_y(angle: float) -> Quaternion:
-    half = 0.5 * float(wrap_angle(angle))
-    return (0.0, math.sin(half), 0.0, math.cos(half))
-
-
 def static_transforms(params: VehicleParams, prefix: str = "") -> list[Transform]:
     """List the fixed transforms (``/tf_static``): ``base_link`` -> ``chassis``; ``prefix`` goes before every frame."""
     return [Transform(prefix + interface.BASE_FRAME, prefix + interface.CHASSIS_FRAME, chassis_offset(params),
@@ -118,12 +113,14 @@ def joint_transforms(
     n = params.n_casters
     chassis = prefix + interface.CHASSIS_FRAME
     casters = [prefix + name for name in interface.caster_frame_names(n)]
+    half = 0.5 * np.asarray(wrap_angle(np.concatenate((swivel, wheels))))  # one wrap for all 3n joints
+    sin, cos = np.sin(half).tolist(), np.cos(half).tolist()
     points = params.mount_points  # swivel_mount(params, i) for every i, computed once
-    out = [Transform(chassis, casters[i], (float(px), float(py), 0.0), _about_z(swivel[i]))
+    out = [Transform(chassis, casters[i], (float(px), float(py), 0.0), (0.0, 0.0, sin[i], cos[i]))
            for i, (px, py) in enumerate(points)]
     mounts = (wheel_mount(params, 0), wheel_mount(params, 1))
     for j, frame in enumerate(interface.wheel_frame_names(n)):
-        out.append(Transform(casters[j // 2], prefix + frame, mounts[j % 2], _about_y(wheels[j])))
+        out.append(Transform(casters[j // 2], prefix + frame, mounts[j % 2], (0.0, sin[n + j], 0.0, cos[n + j])))
     return out
 
 
