@@ -22,6 +22,10 @@
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
+  <!-- /tf, /tf_static; nav2_msgs for FollowPath. No PyPI wheel has them: scripts/setup.sh builds
+       interfaces/ where the real packages cannot be imported; a real Jazzy install has them. -->
+  <exec_depend>tf2_msgs</exec_depend>
+  <exec_depend>nav2_msgs</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <!-- launch/asoc_ugv.launch.py, for a real Jazzy install (not installable from PyPI here) -->
   <exec_depend>launch</exec_depend>
@@ -30,9 +34,12 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-numba</exec_depend>
-  <!-- rosbags, mcap and mcap-ros2-support have no rosdep keys: pip install -r requirements.txt. -->
+  <!-- numba (newer than the rosdep key's), rosbags, mcap, lz4, zstandard have no usable rosdep keys:
+       pip install -r requirements-ros-install.txt (README). -->
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-psutil</test_depend>
+  <test_depend>python3-lxml</test_depend>
 
   <export>
     <build_type>ament_python</build_type>
