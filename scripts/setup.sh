@@ -15,12 +15,12 @@ if [ ! -x .venv/bin/python ]; then
   "$PYTHON" -m venv .venv
 fi
 stamp=.venv/.asoc_ugv_installed
-want=$(cat requirements.txt requirements-build.txt setup.py | sha256sum | cut -d' ' -f1)
+want=$(cat requirements.txt setup.py | sha256sum | cut -d' ' -f1)
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   echo "setup: installing requirements into .venv (a few minutes on a fresh machine)"
   log=.venv/pip-install.log
   if ! { .venv/bin/python -m pip install --upgrade pip \
-         && .venv/bin/python -m pip install -r requirements.txt -r requirements-build.txt \
+         && .venv/bin/python -m pip install -r requirements.txt \
          && .venv/bin/python -m pip install --no-deps --no-build-isolation -e . ; } >"$log" 2>&1; then
     tail -n 40 "$log" >&2
     echo "setup: pip install failed (full log: $log)" >&2
@@ -28,6 +28,9 @@ if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   fi
   echo "$want" > "$stamp"
 fi
+# Import check: fails loudly if the ROS wheels or a dependency are broken.
+.venv/bin/python -c "import rclpy, nav_msgs.msg, sensor_msgs.msg, std_srvs.srv, rosbags, mcap, numba, asoc_ugv_sim, asoc_ugv_control" \
+  || { echo "setup: the environment in .venv is broken; remove .venv and run scripts/setup.sh again" >&2; exit 3; }
 # Interface packages that no wheel provides, built into the venv prefix itself, where the wheels'
 # layout applies: lib/ is on the library path the ROS wheels set up for every process of the venv
 # (the C type supports load from there) and lib/python3.11/site-packages is the venv's, so nothing
@@ -53,12 +56,15 @@ PY
     done
     echo "setup: building the interface packages" $build "(about a minute)"
     log=.venv/interfaces-build.log
+    # The build tools (CMake modules, rosidl generators) are needed only here.
+    .venv/bin/python -m pip install -r requirements-build.txt >"$log" 2>&1 \
+      || { tail -n 40 "$log" >&2; echo "setup: pip install -r requirements-build.txt failed (full log: $log)" >&2; exit 3; }
     # shellcheck disable=SC2086  # $build is a list of package names
     if ! env CMAKE_PREFIX_PATH="$venv" AMENT_PREFIX_PATH="$venv" PATH="$venv/bin:$PATH" \
         .venv/bin/colcon --log-base .venv/interfaces_build/log build --base-paths interfaces \
         --packages-select $build --build-base .venv/interfaces_build --install-base "$venv" --merge-install \
         --parallel-workers 1 --event-handlers console_direct- \
-        --cmake-args -DPython3_EXECUTABLE="$venv/bin/python" -DBUILD_TESTING=OFF >"$log" 2>&1; then
+        --cmake-args -DPython3_EXECUTABLE="$venv/bin/python" -DBUILD_TESTING=OFF >>"$log" 2>&1; then
       tail -n 40 "$log" >&2
       echo "setup: building interfaces/ failed (full log: $log)" >&2
       exit 3
@@ -66,6 +72,5 @@ PY
   fi
   echo "$ifwant" > "$ifstamp"
 fi
-# Import check: fails loudly if the ROS wheels or a dependency are broken.
-.venv/bin/python -c "import rclpy, nav_msgs.msg, sensor_msgs.msg, std_srvs.srv, tf2_msgs.msg, nav2_msgs.action, rosbags, mcap, numba, asoc_ugv_sim, asoc_ugv_control" \
-  || { echo "setup: the environment in .venv is broken; remove .venv and run scripts/setup.sh again" >&2; exit 3; }
+.venv/bin/python -c "import tf2_msgs.msg, nav2_msgs.action" \
+  || { echo "setup: the interface packages in .venv are broken; remove .venv and run scripts/setup.sh again" >&2; exit 3; }
