@@ -59,19 +59,16 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import TransformStamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock as RosClock
 from rclpy.clock import ClockType
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, String
+from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
-from tf2_msgs.msg import TFMessage
 
 from . import interface
 from .command_gate import CommandGate, CommandTimeout
@@ -80,8 +77,7 @@ from .model import AsocModel, wrap_angle
 from .node_params import config_help, declare_config, declare_vehicle_params, param, vehicle_help
 from .node_runtime import run_node
 from .params import ParameterError
-from .transforms import Transform, static_transforms, vehicle_transforms
-from .urdf import UrdfError, vehicle_urdf
+from .tf_output import TfOutput
 from .wheel_odometry import WheelOdometry
 
 __all__ = ["SimulatorConfig", "SimulatorNode", "main"]
@@ -252,62 +248,6 @@ def _fill_odometry(msg: Odometry, stamp_ns: int, pose: Sequence[float], twist: S
     t.angular.z = float(twist[2])
 
 
-def _tf_message(transforms: Sequence[Transform]) -> TFMessage:
-    """Make a TFMessage with one TransformStamped per transform (frames set), to be refilled by :func:`_fill_tf`."""
-    msg = TFMessage()
-    for t in transforms:
-        stamped = TransformStamped(child_frame_id=t.child)
-        stamped.header.frame_id = t.parent
-        msg.transforms.append(stamped)
-    return msg
-
-
-def _fill_tf(msg: TFMessage, stamp_ns: int, transforms: Sequence[Transform]) -> None:
-    """Stamp every transform of ``msg`` with ``stamp_ns`` and set its translation [m] and rotation (same order)."""
-    stamp = ns_to_stamp(stamp_ns, Time())
-    for stamped, t in zip(msg.transforms, transforms, strict=True):
-        stamped.header.stamp = stamp
-        v, q = stamped.transform.translation, stamped.transform.rotation
-        v.x, v.y, v.z = t.translation
-        q.x, q.y, q.z, q.w = t.rotation
-
-
-class _TfOutput:
-    """The vehicle seen by the ROS ecosystem: ``robot_description``, ``/tf_static`` (once) and ``/tf`` (each state).
-
-    ``robot_description`` and ``/tf_static`` are reliable, transient local, depth 1, as
-    robot_state_publisher and tf2_ros's static broadcaster offer them: a late subscriber
-    (RViz) still gets them. ``/tf`` keeps ``depth`` samples like the other state topics.
-    """
-
-    def __init__(self, node: Node, model: AsocModel, prefix: str, depth: int, stamp_ns: int) -> None:
-        self._model = model
-        self._prefix = prefix
-        latched = QoSProfile(
-            depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
-        )
-        self._pub_description = node.create_publisher(String, interface.ROBOT_DESCRIPTION, latched)
-        try:
-            self._pub_description.publish(String(data=vehicle_urdf(model.params, prefix=prefix)))
-        except UrdfError as exc:  # the model runs with any inertias; a URDF needs the wheels' share below J_C
-            node.get_logger().warning(f"no {interface.ROBOT_DESCRIPTION}: {exc}")
-        static = static_transforms(model.params, prefix)
-        self._pub_static = node.create_publisher(TFMessage, interface.TF_STATIC_TOPIC, latched)
-        static_msg = _tf_message(static)
-        _fill_tf(static_msg, stamp_ns, static)
-        self._pub_static.publish(static_msg)
-        self._pub = node.create_publisher(
-            TFMessage, interface.TF_TOPIC, QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
-        )
-        self._msg = _tf_message(vehicle_transforms(model, model.initial_state(), prefix=prefix))
-
-    def publish(self, stamp_ns: int, x: np.ndarray, base_pose: np.ndarray | None) -> None:
-        """Publish /tf at state ``x``; ``base_pose`` (X, Y, phi) replaces the state's pose in ``odom`` unless None."""
-        transforms = vehicle_transforms(self._model, x, base_pose=base_pose, prefix=self._prefix)
-        _fill_tf(self._msg, stamp_ns, transforms)
-        self._pub.publish(self._msg)
-
-
 def _fill_joints(msg: JointState, buf: np.ndarray, position: tuple[Any, np.ndarray], velocity: tuple[Any, np.ndarray],
                  torque: np.ndarray) -> None:
     """Set a JointState's arrays: n swivel joints then 2n wheel joints, in ``buf`` (3n,) as scratch.
@@ -421,7 +361,7 @@ class SimulatorNode(Node):
         self._pub_clock = self.create_publisher(Clock, interface.CLOCK_TOPIC, out) if self._sim_stamps else None
         self._odom_msg = _odometry_message(cfg.frame_prefix)
         self._wheel_odom_msg = _odometry_message(cfg.frame_prefix)
-        self._tf = _TfOutput(self, self.model, cfg.frame_prefix, cfg.history_depth, self._stamp_ns()) \
+        self._tf = TfOutput(self, self.model, cfg.frame_prefix, cfg.history_depth, self._stamp_ns()) \
             if cfg.publish_tf else None
         self._joint_msg = JointState()
         self._joint_msg.name = interface.joint_names(self.n)

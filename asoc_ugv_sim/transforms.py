@@ -21,6 +21,7 @@ Quaternions are ``(x, y, z, w)``; rotations by an angle wrapped to (-pi, pi] fir
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import NamedTuple
 
@@ -110,18 +111,25 @@ def joint_transforms(
     list of Transform
         In the order of ``interface.joint_names(n)``.
     """
+    half = 0.5 * np.asarray(wrap_angle(np.concatenate((swivel, wheels))))  # one wrap for all 3n joints
+    sin, cos = np.sin(half).tolist(), np.cos(half).tolist()
+    n = params.n_casters
+    rotations = [(0.0, 0.0, sin[i], cos[i]) for i in range(n)]
+    rotations += [(0.0, sin[j], 0.0, cos[j]) for j in range(n, 3 * n)]
+    return [Transform(parent, child, mount, rotation)
+            for (parent, child, mount), rotation in zip(_joint_frames(params, prefix), rotations, strict=True)]
+
+
+@functools.lru_cache(maxsize=16)
+def _joint_frames(params: VehicleParams, prefix: str) -> tuple[tuple[str, str, Vector3], ...]:
+    """(parent, child, translation) of every moving joint, in joint order: what does not change with the state."""
     n = params.n_casters
     chassis = prefix + interface.CHASSIS_FRAME
     casters = [prefix + name for name in interface.caster_frame_names(n)]
-    half = 0.5 * np.asarray(wrap_angle(np.concatenate((swivel, wheels))))  # one wrap for all 3n joints
-    sin, cos = np.sin(half).tolist(), np.cos(half).tolist()
-    points = params.mount_points  # swivel_mount(params, i) for every i, computed once
-    out = [Transform(chassis, casters[i], (float(px), float(py), 0.0), (0.0, 0.0, sin[i], cos[i]))
-           for i, (px, py) in enumerate(points)]
+    out = [(chassis, casters[i], swivel_mount(params, i)) for i in range(n)]
     mounts = (wheel_mount(params, 0), wheel_mount(params, 1))
-    for j, frame in enumerate(interface.wheel_frame_names(n)):
-        out.append(Transform(casters[j // 2], prefix + frame, mounts[j % 2], (0.0, sin[n + j], 0.0, cos[n + j])))
-    return out
+    out += [(casters[j // 2], prefix + frame, mounts[j % 2]) for j, frame in enumerate(interface.wheel_frame_names(n))]
+    return tuple(out)
 
 
 def vehicle_transforms(

@@ -22,14 +22,17 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float64MultiArray, String
 from tf2_msgs.msg import TFMessage
 
 from asoc_ugv_sim import interface
 from asoc_ugv_sim.conversions import quaternion_to_yaw
-from asoc_ugv_sim.model import wrap_angle
-from asoc_ugv_sim.params import load_params_section
+from asoc_ugv_sim.model import AsocModel, wrap_angle
+from asoc_ugv_sim.params import VehicleParams, load_params_section
 from asoc_ugv_sim.simulator_node import SimulatorConfig, SimulatorNode
+from asoc_ugv_sim.tf_output import SerializedTf, fill_tf, tf_message
+from asoc_ugv_sim.transforms import vehicle_transforms
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 DEEP = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
@@ -157,3 +160,19 @@ def test_frame_prefix_is_normalised() -> None:
     assert SimulatorConfig(tf_frame_prefix="robot1").frame_prefix == "robot1/"
     assert SimulatorConfig(tf_frame_prefix="/fleet/robot1/").frame_prefix == "fleet/robot1/"
     assert np.isfinite(SimulatorConfig().publish_rate)
+
+
+@pytest.mark.parametrize("prefix", ["", "fleet/robot_12/"])
+def test_serialized_tf_equals_the_message(prefix: str) -> None:
+    """The bytes /tf publishes are the TFMessage rclpy would serialize, for any state and stamp."""
+    model = AsocModel(VehicleParams(**{**VehicleParams.table2().to_mapping(),
+                                       "caster_mount_radius": [0.3, 0.5, 0.4], "caster_mount_angle": [0.1, 2.0, 4.0]}))
+    rng = np.random.default_rng(1)
+    cdr = SerializedTf(vehicle_transforms(model, model.initial_state(), prefix=prefix))
+    for stamp in (0, 1_700_000_000_123_456_789, 999_999_999):
+        x = model.initial_state(pose=rng.uniform(-5, 5, 3), caster_headings=rng.uniform(-9, 9, model.n))
+        x[6 + model.n :] = rng.uniform(-100, 100, 2 * model.n)
+        transforms = vehicle_transforms(model, x, prefix=prefix)
+        expected = tf_message(transforms)
+        fill_tf(expected, stamp, transforms)
+        assert deserialize_message(cdr.fill(stamp, transforms), TFMessage) == expected
