@@ -12,7 +12,13 @@ ros2_control's forward effort controller takes them) and publishes
   :class:`asoc_ugv_sim.wheel_odometry.WheelOdometry`);
 * ``/joint_states`` (sensor_msgs/JointState): n swivel joints (``alpha_i - phi``
   wrapped, rate, effort 0) then 2n wheel joints (angle, rate, applied torque);
-* ``/clock`` in the ``sim`` and ``lockstep`` time modes; ``/diagnostics``.
+* ``/clock`` in the ``sim`` and ``lockstep`` time modes; ``/diagnostics``;
+* ``/tf`` (tf2_msgs/TFMessage) with every state, same stamp: ``odom`` -> ``base_link``
+  (ground truth, or the wheel odometry with ``tf_odometry: wheel``) and every moving
+  joint (swivels, wheels); ``/tf_static`` (``base_link`` -> ``chassis``) and
+  ``robot_description`` (std_msgs/String, the URDF of :mod:`asoc_ugv_sim.urdf`), both
+  transient local, once; ``tf_frame_prefix`` goes before every frame (a fleet). The
+  transforms are ROS-free, in :mod:`asoc_ugv_sim.transforms`.
 
 Service ``/simulator/reset`` (std_srvs/Trigger): back to the initial pose, at rest; each reset
 is announced on ``/simulator/resets`` (std_msgs/UInt32, reliable, transient local, depth 1: the
@@ -81,11 +87,13 @@ from .model import AsocModel, wrap_angle
 from .node_params import config_help, declare_config, declare_vehicle_params, param, vehicle_help
 from .node_runtime import run_node
 from .params import ParameterError
+from .tf_output import TfOutput
 from .wheel_odometry import WheelOdometry
 
 __all__ = ["SimulatorConfig", "SimulatorNode", "main"]
 
 TIME_MODES = ("wall", "sim", "lockstep")
+TF_ODOMETRY = ("ground_truth", "wheel")
 _RTF_WARN = 0.95  # wall/sim: /diagnostics warns below this real-time factor
 _RESETS = "~/" + interface.RESETS.rpartition("/")[2]  # private ~/resets: the controller's simulator/resets
 _LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -135,6 +143,12 @@ class SimulatorConfig:
                                "falls behind real time (slips)", unit="s", lo=0.01, hi=10.0)
     diagnostics_period: float = param(1.0, "period of /diagnostics", unit="s", lo=0.1, hi=3600.0)
     log_period: float = param(10.0, "period of the status log line (0: never)", unit="s", lo=0.0, hi=3600.0)
+    publish_tf: bool = param(True, "publish /tf with every state, /tf_static and robot_description (false: leave "
+                             "them to robot_state_publisher on /joint_states)")
+    tf_odometry: str = param("ground_truth", "pose of odom -> base_link on /tf: ground_truth (as /odom) or wheel "
+                             "(as /wheel_odom)", choices=TF_ODOMETRY)
+    tf_frame_prefix: str = param("", "put before every frame of /tf, /tf_static, robot_description, /odom and "
+                                 "/wheel_odom, e.g. robot1/ for a fleet (a '/' is added at the end)")
 
     def __post_init__(self) -> None:
         steps = self.lockstep_period * self.physics_rate
@@ -148,6 +162,12 @@ class SimulatorConfig:
                 f"publish_rate/clock_rate: must not exceed physics_rate ({self.physics_rate:g} Hz), "
                 f"got {self.tick_rate:g} Hz"
             )
+
+    @property
+    def frame_prefix(self) -> str:
+        """``tf_frame_prefix`` as frame names take it: no leading '/', one trailing '/' unless empty."""
+        prefix = self.tf_frame_prefix.strip("/")
+        return prefix + "/" if prefix else ""
 
     @property
     def substeps(self) -> int:
@@ -225,11 +245,11 @@ class _Pacer:
         self.max_lateness = 0.0
 
 
-def _odometry_message() -> Odometry:
-    """Make an Odometry message in ``odom`` -> ``base_link`` (REP 105), to be refilled."""
+def _odometry_message(prefix: str = "") -> Odometry:
+    """Make an Odometry message in ``odom`` -> ``base_link`` (REP 105, ``prefix`` before both), to be refilled."""
     msg = Odometry()
-    msg.header.frame_id = interface.ODOM_FRAME
-    msg.child_frame_id = interface.BASE_FRAME
+    msg.header.frame_id = prefix + interface.ODOM_FRAME
+    msg.child_frame_id = prefix + interface.BASE_FRAME
     return msg
 
 
@@ -393,8 +413,10 @@ class SimulatorNode(Node):
         self._pub_clock = self.create_publisher(Clock, interface.CLOCK_TOPIC, out) if self._sim_stamps else None
         self._pub_resets = self.create_publisher(UInt32, _RESETS, _LATCHED)
         self._pub_resets.publish(UInt32(data=0))
-        self._odom_msg = _odometry_message()
-        self._wheel_odom_msg = _odometry_message()
+        self._odom_msg = _odometry_message(cfg.frame_prefix)
+        self._wheel_odom_msg = _odometry_message(cfg.frame_prefix)
+        self._tf = TfOutput(self, self.model, cfg.frame_prefix, cfg.history_depth, self._stamp_ns()) \
+            if cfg.publish_tf else None
         self._joint_msg = JointState()
         self._joint_msg.name = interface.joint_names(self.n)
         self._clock_msg = Clock()
@@ -531,7 +553,7 @@ class SimulatorNode(Node):
         self._pub_clock.publish(self._clock_msg)  # type: ignore[union-attr]
 
     def _publish_state(self, clock: bool = True) -> None:
-        """Publish /clock (sim stamps), /joint_states, /wheel_odom and /odom for the current state."""
+        """Publish /clock (sim stamps), /joint_states, /wheel_odom, /odom and /tf for the current state."""
         stamp = self._stamp_ns()
         if clock and self._pub_clock is not None:
             self._publish_clock()
@@ -554,6 +576,8 @@ class SimulatorNode(Node):
         # ground truth, twist in base_link (REP 105)
         _fill_odometry(self._odom_msg, stamp, (pose[0], pose[1], phi), (cph * vx + sph * vy, -sph * vx + cph * vy, w))
         self._pub_odom.publish(self._odom_msg)
+        if self._tf is not None:
+            self._tf.publish(stamp, self._x, odo.pose if self.config.tf_odometry == "wheel" else None)
         self._last_publish_wall = time.monotonic()
 
     # -- diagnostics ---------------------------------------------------------------------------
@@ -611,7 +635,8 @@ usage: simulator [--help] [--ros-args --params-file config/asoc_ugv.yaml -p name
 The ASOC vehicle simulator node: ground truth {interface.ODOM_TOPIC}, {interface.WHEEL_ODOM_TOPIC}, \
 {interface.JOINT_STATES_TOPIC},
 torques in on {interface.COMMAND_TOPIC}, {interface.RESET_TOPIC}, {interface.DIAGNOSTICS_TOPIC},
-{interface.CLOCK_TOPIC} (sim, lockstep). See docs/ros_interface.md.
+{interface.CLOCK_TOPIC} (sim, lockstep), {interface.TF_TOPIC}, {interface.TF_STATIC_TOPIC}, \
+{interface.ROBOT_DESCRIPTION_TOPIC}. See docs/ros_interface.md.
 
 parameters:
 {config_help(SimulatorConfig)}
