@@ -285,3 +285,91 @@ def kinetic_energy(phi, vel, alpha, prm, pts):
         ad = (-sa * vel[0] + ca * vel[1] + (rpx * ca + rpy * sa) * vel[2]) / l_o
         e += 0.5 * (n1 * u * u + n2 * ad * ad)
     return e
+
+
+@njit(**_OPTS)
+def torque_map(phi, vel, alpha, prm, pts, exact, amat, c):  # noqa: PLR0915 (eq. (24) unrolled, as in forward)
+    """The affine torque-to-acceleration map of eq. (24): ``Xddot = amat tau + c``.
+
+    Writes ``amat`` (3, 2n) [1/(kg m) and 1/(kg m^2)] and ``c`` (3,) (the body
+    acceleration at zero torque: the velocity terms). Eq. (24) is linear in
+    ``tau`` at a given state: column ``2i`` (right wheel) is
+    ``Mbar^-1 (k / r) (h1_i + (L_S/2) h2_i)``, column ``2i + 1`` (left) the same with
+    ``-(L_S/2)``, where ``h1_i``, ``h2_i`` are the rows of ``H_i``; ``c`` is computed by
+    the very operations of :func:`forward` with ``tau = 0``.
+    """
+    m_u = prm[0]
+    j_body = prm[1]
+    m = prm[2]
+    j_c = prm[3]
+    b = prm[4]
+    l_s = prm[5]
+    l_o = prm[6]
+    r = prm[7]
+    j_w = prm[8]
+    k = prm[9]
+    n1 = m + 2.0 * j_w / (r * r)
+    n2 = j_c + m * b * b + j_w * l_s * l_s / (2.0 * r * r)
+    gain = k / r
+    half = 0.5 * l_s
+    cph = math.cos(phi)
+    sph = math.sin(phi)
+    vx = vel[0]
+    vy = vel[1]
+    w = vel[2]
+    w2 = w * w
+    a00 = m_u
+    a11 = m_u
+    a22 = j_body
+    a01 = 0.0
+    a02 = 0.0
+    a12 = 0.0
+    b0 = 0.0
+    b1 = 0.0
+    b2 = 0.0
+    n = alpha.shape[0]
+    for i in range(n):
+        rpx = cph * pts[i, 0] - sph * pts[i, 1]
+        rpy = sph * pts[i, 0] + cph * pts[i, 1]
+        ca = math.cos(alpha[i])
+        sa = math.sin(alpha[i])
+        h10 = ca
+        h11 = sa
+        h12 = rpx * sa - rpy * ca
+        h20 = -sa / l_o
+        h21 = ca / l_o
+        h22 = (rpx * ca + rpy * sa) / l_o
+        u = h10 * vx + h11 * vy + h12 * w
+        ad = h20 * vx + h21 * vy + h22 * w
+        c1p = ca * rpx + sa * rpy
+        c2p = ca * rpy - sa * rpx
+        cu = l_o * ad * ad - w2 * c1p
+        ca_ = -(ad * u + w2 * c2p) / l_o
+        s1 = gain * 0.0 - n1 * cu  # as forward() with tau = 0, bit for bit
+        s2 = gain * half * 0.0 - n2 * ca_
+        if exact:
+            s1 += m * b * ad * ad
+            s2 -= m * b * ad * u
+        a00 += n1 * h10 * h10 + n2 * h20 * h20
+        a01 += n1 * h10 * h11 + n2 * h20 * h21
+        a02 += n1 * h10 * h12 + n2 * h20 * h22
+        a11 += n1 * h11 * h11 + n2 * h21 * h21
+        a12 += n1 * h11 * h12 + n2 * h21 * h22
+        a22 += n1 * h12 * h12 + n2 * h22 * h22
+        b0 += h10 * s1 + h20 * s2
+        b1 += h11 * s1 + h21 * s2
+        b2 += h12 * s1 + h22 * s2
+        # generalized forces of a unit torque on the right (+) and left (-) wheel
+        amat[0, 2 * i] = gain * (h10 + half * h20)
+        amat[1, 2 * i] = gain * (h11 + half * h21)
+        amat[2, 2 * i] = gain * (h12 + half * h22)
+        amat[0, 2 * i + 1] = gain * (h10 - half * h20)
+        amat[1, 2 * i + 1] = gain * (h11 - half * h21)
+        amat[2, 2 * i + 1] = gain * (h12 - half * h22)
+    _solve3_sym(a00, a01, a02, a11, a12, a22, b0, b1, b2, c)
+    col = np.empty(3)
+    for j in range(2 * n):
+        _solve3_sym(a00, a01, a02, a11, a12, a22, amat[0, j], amat[1, j], amat[2, j], col)
+        amat[0, j] = col[0]
+        amat[1, j] = col[1]
+        amat[2, j] = col[2]

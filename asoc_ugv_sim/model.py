@@ -164,6 +164,19 @@ class AsocModel:
         _kernels.inverse(pose[2], velocity, alpha, accel, self._prm, self._pts, self._exact, tau)
         return tau
 
+    def torque_map(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The affine map of eq. (24) at state ``x``: ``Xddot = A tau + c``; returns ``(A (3, 2n), c (3,))``.
+
+        ``A`` [1/(kg m), 1/(kg m^2)] maps the wheel torques [N m] to the body
+        acceleration, ``c`` is the acceleration at zero torque (the velocity terms).
+        The torque distributions of ``asoc_ugv_control.distribution`` work on it.
+        """
+        pose, velocity, alpha, _ = self.split(self._check_state(x))
+        amat = np.empty((3, 2 * self.n))
+        c = np.empty(3)
+        _kernels.torque_map(pose[2], velocity, alpha, self._prm, self._pts, self._exact, amat, c)
+        return amat, c
+
     def derivative(self, x: np.ndarray, tau: np.ndarray | Sequence[float]) -> np.ndarray:
         """State derivative dx/dt (6 + 3n,) under torques ``tau`` (python-control's ``updfcn``)."""
         x = self._check_state(x)
