@@ -28,9 +28,10 @@ acceleration ``rhs = a - c`` (3,).
   Each subproblem (free torques F, the others at a bound) has the closed form
   ``tau_F = A_F^T y``, ``(A_F A_F^T + eps W^-2) y = rhs - A_B tau_B``: one 3x3
   solve whatever n is, by Cholesky (the adjugate of the other kernels loses
-  the small eigenvalue ``eps`` of a rank-deficient ``A_F A_F^T`` to rounding). Strict convexity makes it finite; it takes a few
-  iterations (at most about 2m). If the minimum-norm torques are within the
-  bound they are returned as they are (then ``bounded == min_norm`` exactly).
+  the small eigenvalue ``eps`` of a rank-deficient ``A_F A_F^T`` to rounding).
+  Strict convexity makes it finite; it takes a few iterations (about 2m at
+  most). If the minimum-norm torques are within the bound they are returned as
+  they are (then ``bounded == min_norm`` exactly).
 
 These kernels allocate nothing but a (3,) scratch, so the compiled closed loop
 (:mod:`asoc_ugv_control.closed_loop`) calls them per vehicle in ``prange``.
@@ -94,7 +95,7 @@ def _chol3(s00, s01, s02, s11, s12, s22, r0, r1, r2, y):
     y[2] = z2 / d2
     y[1] = z1 / d1 - l21 * y[2]
     y[0] = z0 / d0 - l10 * y[1] - l20 * y[2]
-    return min(d0, min(d1, d2))
+    return min(d0, d1, d2)
 
 
 @njit(**_OPTS)
@@ -129,7 +130,7 @@ def _subproblem(amat, rhs, tau, state, reg0, reg2, y):
 
 
 @njit(**_OPTS)
-def bounded(amat, rhs, limit, yaw_weight, tau, state):  # noqa: PLR0912 (one active-set method, in order)
+def bounded(amat, rhs, limit, yaw_weight, tau, state):  # noqa: PLR0912, PLR0915 (one active-set method, in order)
     """Smallest torques ``tau`` (m,) within ``[-limit, limit]`` for ``rhs`` (see the module docstring).
 
     ``state`` (m,) int64 scratch: on return -1 / +1 for a torque at the lower /

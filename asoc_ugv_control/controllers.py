@@ -21,6 +21,14 @@ for none. A finite limit clips every wheel torque to ``[-limit, +limit]``
 independently (each motor saturates on its own; the direction of the commanded
 body force is then not preserved) and every clipped value is counted in
 :attr:`saturation_count`.
+
+Torque distribution (inverse dynamics only, ``torque_distribution``): how the
+2n wheel torques are chosen for the 3 body accelerations of eq. (32):
+``"paper"`` (eq. (27), the default: it reproduces the paper), ``"min_norm"``
+(the smallest torques) or ``"bounded"`` (the smallest torques within the limit,
+a QP, instead of clipping); see :mod:`asoc_ugv_control.distribution`. With
+``"bounded"`` no torque is ever clipped, and :attr:`saturation_count` counts
+the torques the QP holds at the limit.
 """
 
 from __future__ import annotations
@@ -32,6 +40,7 @@ import numpy as np
 
 from asoc_ugv_sim.model import AsocModel
 
+from .distribution import DISTRIBUTIONS, YAW_WEIGHT, Distribution, distribute
 from .trajectory import Reference
 
 __all__ = ["ControllerError", "InverseDynamicsController", "KinematicController"]
@@ -165,6 +174,13 @@ class InverseDynamicsController(_TorqueController):
         left is second order in ``T``. Pair it with
         ``Trajectory.sample(t, hold=T)``, the reference acceleration averaged
         over the same hold. It costs one more model evaluation per call.
+    torque_distribution : {"paper", "min_norm", "bounded"}
+        How the torques of eq. (32) are chosen (:mod:`asoc_ugv_control.distribution`):
+        eq. (27) (default, the paper's), the minimum-norm torques, or the
+        minimum-norm torques within ``torque_limit`` (a QP, no clipping).
+    yaw_weight : float
+        ``"bounded"`` only: weight [m] of a yaw acceleration error against a
+        linear one when the demand is out of reach under the limit.
     """
 
     def __init__(
@@ -175,8 +191,17 @@ class InverseDynamicsController(_TorqueController):
         torque_limit: float = math.inf,
         *,
         hold_period: float | None = None,
+        torque_distribution: Distribution = "paper",
+        yaw_weight: float = YAW_WEIGHT,
     ) -> None:
         super().__init__(model, torque_limit)
+        if torque_distribution not in DISTRIBUTIONS:
+            raise ControllerError(f"torque_distribution must be one of {DISTRIBUTIONS}, got {torque_distribution!r}")
+        yaw_weight = float(yaw_weight)
+        if not (math.isfinite(yaw_weight) and yaw_weight > 0.0):
+            raise ControllerError(f"yaw_weight [m] must be finite and > 0, got {yaw_weight!r}")
+        self.torque_distribution: Distribution = torque_distribution
+        self.yaw_weight = yaw_weight
         self.kp = _gain("kp", kp, allow_zero=False, unit="1/s^2")
         self.kd = _gain("kd", kd, allow_zero=True, unit="1/s")
         if hold_period is not None:
@@ -208,7 +233,13 @@ class InverseDynamicsController(_TorqueController):
             self._pose += h * self._velocity + (0.5 * h * h) * aq
             self._velocity += h * aq
             self._alpha += h * alpha_dot
-        tau = self.model.inverse_dynamics(x, aq)  # eq. (32)
+        if self.torque_distribution == "paper":
+            tau = self.model.inverse_dynamics(x, aq)  # eq. (32)
+        else:  # eq. (32) with another split of the body force (docs/control.md, "Torque distribution")
+            tau, held = distribute(
+                self.model, x, aq, self.torque_distribution, limit=self.torque_limit, yaw_weight=self.yaw_weight
+            )
+            self.saturation_count += held
         return self._saturate(tau)
 
 
