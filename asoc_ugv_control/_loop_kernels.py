@@ -36,7 +36,7 @@ def _wrap(e):
 
 
 @njit(**_OPTS)
-def _law(x, pd, vd, ad, kp, kd, prm, pts, exact, dist, limit, yaw_weight, hold, xc, aq, tau, scratch, state):  # noqa: PLR0912, PLR0913 (the controller's compute, step by step)
+def _law(x, pd, vd, ad, kp, kd, prm, pts, exact, dist, limit, yaw_weight, hold, xc, aq, tau, scratch, state, amat):  # noqa: PLR0912 (the controller's compute, step by step)
     """Torques ``tau`` for plant state ``x`` and reference ``(pd, vd, ad)``; returns the count of limited torques."""
     n = pts.shape[0]
     for j in range(6 + n):
@@ -67,10 +67,9 @@ def _law(x, pd, vd, ad, kp, kd, prm, pts, exact, dist, limit, yaw_weight, hold, 
     if dist == DIST_PAPER:
         _kernels.inverse(xc[2], xc[3:6], xc[6 : 6 + n], aq, prm, pts, exact, tau)  # eq. (32)
     else:
-        amat = np.empty((3, 2 * n))
         c = acc
         _kernels.torque_map(xc[2], xc[3:6], xc[6 : 6 + n], prm, pts, exact, amat, c)
-        rhs = np.empty(3)
+        rhs = scratch[3 + 5 * n : 6 + 5 * n]
         for j in range(3):
             rhs[j] = aq[j] - c[j]
         if dist == DIST_MIN_NORM or not limit < math.inf:
@@ -89,7 +88,7 @@ def _law(x, pd, vd, ad, kp, kd, prm, pts, exact, dist, limit, yaw_weight, hold, 
 
 
 @njit(parallel=True, **_OPTS)
-def closed_loop_batch(  # noqa: PLR0913 (the arrays of N vehicles, as the kernels take them)
+def closed_loop_batch(
     xs, plant_prm, plant_pts, plant_exact, ctrl_prm, ctrl_pts, ctrl_exact, kp, kd, limit, yaw_weight, dist, hold,
     ref_pos, ref_vel, ref_acc, dt, sub, log_x, log_tau, saturation, sq_err, max_err, peak_tau,
 ):
@@ -111,7 +110,8 @@ def closed_loop_batch(  # noqa: PLR0913 (the arrays of N vehicles, as the kernel
         xc = np.empty(nx)
         aq = np.empty(3)
         tau = np.empty(2 * n)
-        scratch = np.empty(3 + 5 * n)
+        scratch = np.empty(6 + 5 * n)
+        amat = np.empty((3, 2 * n))
         state = np.empty(2 * n, dtype=np.int64)
         count = 0
         sq = 0.0
@@ -121,7 +121,7 @@ def closed_loop_batch(  # noqa: PLR0913 (the arrays of N vehicles, as the kernel
             pd = ref_pos[v, k]
             count += _law(
                 x, pd, ref_vel[v, k], ref_acc[v, k], kp[v], kd[v], ctrl_prm[v], ctrl_pts[v], ctrl_exact, dist,
-                limit[v], yaw_weight[v], hold, xc, aq, tau, scratch, state,
+                limit[v], yaw_weight[v], hold, xc, aq, tau, scratch, state, amat,
             )
             err2 = (x[0] - pd[0]) ** 2 + (x[1] - pd[1]) ** 2
             sq += err2

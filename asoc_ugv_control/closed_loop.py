@@ -88,8 +88,8 @@ def _vehicle_arrays(params: Sequence[VehicleParams], nv: int) -> tuple[np.ndarra
     n = models[0].n
     if any(m.n != n for m in models):
         raise ClosedLoopError("every vehicle must have the same number of casters")
-    prm = np.ascontiguousarray(np.stack([m._prm for m in models]))  # noqa: SLF001 (the kernels' own layout)
-    pts = np.ascontiguousarray(np.stack([m._pts for m in models]))  # noqa: SLF001 (the kernels' own layout)
+    prm = np.ascontiguousarray(np.stack([m._prm for m in models]))
+    pts = np.ascontiguousarray(np.stack([m._pts for m in models]))
     if len(params) == 1:
         prm = np.ascontiguousarray(np.broadcast_to(prm, (nv, *prm.shape[1:])))
         pts = np.ascontiguousarray(np.broadcast_to(pts, (nv, *pts.shape[1:])))
@@ -116,7 +116,7 @@ def _references(
     return pos, vel, acc
 
 
-def simulate_batch(  # noqa: PLR0913 (the closed loop's settings, all keyword)
+def simulate_batch(
     trajectories: Sequence[Trajectory],
     params: VehicleParams | Sequence[VehicleParams],
     *,
@@ -190,13 +190,16 @@ def simulate_batch(  # noqa: PLR0913 (the closed loop's settings, all keyword)
     nx = 6 + 3 * n
     if x0 is None:
         xs = np.zeros((nv, nx))
+        starts: dict[tuple[int, int], np.ndarray] = {}  # by (trajectory, plant) object: fleets repeat them
         for v, traj in enumerate(trajectories):
-            model = AsocModel(plants[v if len(plants) > 1 else 0], plant_variant)
-            ref0 = traj.sample(0.0)
-            hint = traj.sample(min(traj.duration, 0.5)).velocity
-            xs[v, 0:3] = ref0.position
-            xs[v, 3:6] = ref0.velocity
-            xs[v, 6 : 6 + n] = aligned_headings(model, ref0.position, ref0.velocity, hint)
+            plant = plants[v if len(plants) > 1 else 0]
+            key = (id(traj), id(plant))
+            if key not in starts:
+                ref0 = traj.sample(0.0)
+                hint = traj.sample(min(traj.duration, 0.5)).velocity
+                alpha = aligned_headings(AsocModel(plant, plant_variant), ref0.position, ref0.velocity, hint)
+                starts[key] = np.concatenate((ref0.position, ref0.velocity, alpha))
+            xs[v, 0 : 6 + n] = starts[key]
     else:
         xs = np.array(x0, dtype=float, order="C")
         if xs.shape != (nv, nx):
