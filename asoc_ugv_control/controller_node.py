@@ -88,6 +88,7 @@ from asoc_ugv_sim.params import ParameterError
 from asoc_ugv_sim.path_codec import PathConversionError, decode_path
 
 from .controllers import InverseDynamicsController, KinematicController
+from .distribution import DISTRIBUTIONS
 from .path_tracker import Event, Output, PathBuilder, PathTracker, PreparedPath, TrackerConfig, describe_path
 from .state_input import JointMap, NoState, odom_pose, read_state
 from .trajectory import Reference
@@ -112,6 +113,9 @@ class ControllerConfig:
     kd: float = param(1.0, "inverse dynamics: velocity gain K_D", unit="1/s", lo=0.0, hi=1e6)
     hold_compensation: bool = param(False, "inverse dynamics: compensate the zero-order hold of one control period "
                                     "(law at the mid-period state, hold-averaged reference acceleration)")
+    torque_distribution: str = param("paper", "inverse dynamics: wheel torques for the body acceleration: paper "
+                                     "(eq. 27), min_norm (smallest) or bounded (smallest within torque_limit, a QP)",
+                                     choices=DISTRIBUTIONS)
     kinematic_kp: float = param(3.0, "kinematic: position gain K", unit="1/s", lo=0.0, hi=1e6)
     wheel_gain: float = param(2.0, "kinematic: wheel velocity servo gain K_w", unit="N m s/rad", gt=0.0, hi=1e6)
     kinematic_feedforward: bool = param(False, "kinematic: add the model's torque for the reference acceleration")
@@ -168,6 +172,7 @@ def make_law(model: AsocModel, cfg: ControllerConfig) -> InverseDynamicsControll
         return InverseDynamicsController(
             model, kp=cfg.kp, kd=cfg.kd, torque_limit=cfg.law_torque_limit,
             hold_period=cfg.period if cfg.hold_compensation else None,
+            torque_distribution=cfg.torque_distribution,  # type: ignore[arg-type]  (checked against the choices)
         )
     return KinematicController(
         model, kp=cfg.kinematic_kp, wheel_gain=cfg.wheel_gain, torque_limit=cfg.law_torque_limit,

@@ -543,6 +543,8 @@ def main(argv: list[str] | None = None) -> int:
     json_path = args.out / "reproduce.json"
     write_json(json_path, rows, params, quick=args.quick, elapsed_s=elapsed)
     print(f"wrote {json_path}" + "".join(f"\nwrote {p}" for p in written))
+    from .reproduce_distribution import study_main  # noqa: PLC0415 (the distribution study, its own module)
+    study_main(args.out, params, scenarios(args.quick), plots=not args.no_plots)
     return 0
 
 
