@@ -77,7 +77,7 @@ def run_distribution_study(
 
 def format_distribution_table(rows: list[DistributionRow]) -> str:
     """The study as one text table."""
-    head = ["trajectory", "limit N m", "distribution", "peak tau", "RMS tau", "RMS err mm", "max err mm",
+    head = ["scenario", "limit N m", "distribution", "peak tau", "RMS tau", "RMS err mm", "max err mm",
             "max head mrad", "limited"]
     body = [
         [r.scenario, "none" if math.isinf(r.limit_nm) else f"{r.limit_nm:g}", r.distribution,
