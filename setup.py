@@ -36,6 +36,7 @@ setup(
             "reproduce = asoc_ugv_control.reproduce:main",
             "simulate = asoc_ugv_sim.cli:main",
             "run_demo = asoc_ugv_control.demo:main",
+            "sweep = asoc_ugv_control.sweep:main",
         ],
     },
 )

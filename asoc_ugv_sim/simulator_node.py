@@ -9,7 +9,8 @@ ros2_control's forward effort controller takes them) and publishes
   ``base_link`` (REP 105);
 * ``/wheel_odom`` (nav_msgs/Odometry): dead reckoning from the wheel angle
   increments and the swivel angles only (eq. (5) inverted by least squares, see
-  :class:`asoc_ugv_sim.wheel_odometry.WheelOdometry`);
+  :class:`asoc_ugv_sim.wheel_odometry.WheelOdometry`), through the sensor models of
+  :mod:`asoc_ugv_sim.sensors` (encoder counts, radius errors, slip, rate, latency; off by default);
 * ``/joint_states`` (sensor_msgs/JointState): n swivel joints (``alpha_i - phi``
   wrapped, rate, effort 0) then 2n wheel joints (angle, rate, applied torque);
 * ``/clock`` in the ``sim`` and ``lockstep`` time modes; ``/diagnostics``.
@@ -81,6 +82,8 @@ from .model import AsocModel, wrap_angle
 from .node_params import config_help, declare_config, declare_vehicle_params, param, vehicle_help
 from .node_runtime import run_node
 from .params import ParameterError
+from .sensor_params import WheelOdometryParams
+from .sensors import OdometrySensor
 from .wheel_odometry import WheelOdometry
 
 __all__ = ["SimulatorConfig", "SimulatorNode", "main"]
@@ -318,6 +321,7 @@ class SimulatorNode(Node):
     def __init__(self, node_name: str = "simulator", **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
         self.config = cfg = declare_config(self, SimulatorConfig)
+        self.sensors = declare_config(self, WheelOdometryParams)
         self.vehicle = declare_vehicle_params(self)
         self.model = AsocModel(self.vehicle, cfg.model)
         n = self.n = self.model.n
@@ -339,7 +343,7 @@ class SimulatorNode(Node):
         self._swivel0 = np.empty(n)
         self._swivel1 = np.empty(n)
         self._dtheta = np.empty(2 * n)
-        self._odometry = WheelOdometry(self.vehicle)
+        self._odometry = OdometrySensor(self.vehicle, self.sensors.sensor_config())
         self._odometry.reset(self.model.split(self._x0)[0])
         self._gate = CommandGate(2 * n, cfg.torque_limit, cfg.wheel_speed_limit)
         self._timeout = CommandTimeout(2 * n, cfg.command_timeout * cfg.physics_rate, cfg.brake_torque, cfg.brake_gain)
@@ -436,9 +440,9 @@ class SimulatorNode(Node):
         np.subtract(alpha0, pose0[2], out=self._swivel0)  # swivel angles alpha_i - phi, not wrapped
         np.subtract(alpha, pose[2], out=self._swivel1)
         np.subtract(wheels, wheels0, out=self._dtheta)
-        self._odometry.update(self._dtheta, self._swivel0, self._swivel1, self._dt)
         self._applied = tau
         self._k += 1
+        self._odometry.update(self._dtheta, self._swivel0, self._swivel1, self._dt, self._stamp_ns())
 
     def _wheel_speeds(self) -> np.ndarray:
         """Wheel speeds (2n,) [rad/s] of the current state, eqs. (1)-(5) (a new array)."""
@@ -509,7 +513,7 @@ class SimulatorNode(Node):
         if not self._lockstep:
             self._catch_up()
         np.copyto(self._x, self._x0)
-        self._odometry.reset(self._state[0])
+        self._odometry.reset(self._state[0], self._stamp_ns())
         self._applied = self._zero
         self._timeout.forget()
         self._resets += 1
@@ -548,9 +552,9 @@ class SimulatorNode(Node):
         _fill_joints(self._joint_msg, self._buf, (wrap_angle(alpha - phi), wheels), (alpha_dot - w, omega),
                      self._applied)
         self._pub_joints.publish(self._joint_msg)
-        odo = self._odometry
-        _fill_odometry(self._wheel_odom_msg, stamp, odo.pose, odo.velocity)
-        self._pub_wheel_odom.publish(self._wheel_odom_msg)
+        for sample in self._odometry.deliver(stamp):  # sensor rate and latency (by default: the estimate now)
+            _fill_odometry(self._wheel_odom_msg, sample.stamp_ns, sample.pose, sample.velocity)
+            self._pub_wheel_odom.publish(self._wheel_odom_msg)
         # ground truth, twist in base_link (REP 105)
         _fill_odometry(self._odom_msg, stamp, (pose[0], pose[1], phi), (cph * vx + sph * vy, -sph * vx + cph * vy, w))
         self._pub_odom.publish(self._odom_msg)
@@ -615,6 +619,7 @@ torques in on {interface.COMMAND_TOPIC}, {interface.RESET_TOPIC}, {interface.DIA
 
 parameters:
 {config_help(SimulatorConfig)}
+{config_help(WheelOdometryParams)}
 {vehicle_help()}
 """
 
