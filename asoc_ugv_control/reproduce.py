@@ -93,6 +93,7 @@ class ClosedLoopRun:
     tau: np.ndarray  # (T, 2n) [N m] commanded (held until the next row)
     saturation_count: int
     compute_time_s: float  # [s] mean time of one controller.compute
+    wheel_angles: np.ndarray | None = None  # (T, 2n) [rad], what the wheel encoders turn (sweep's odometry)
 
 
 def aligned_headings(model: AsocModel, pose: np.ndarray, velocity: np.ndarray, hint: np.ndarray) -> np.ndarray:
@@ -178,6 +179,7 @@ def simulate(
         tau=log_tau,
         saturation_count=controller.saturation_count,
         compute_time_s=busy / steps,
+        wheel_angles=log_x[:, 6 + n :].copy(),
     )
 
 
