@@ -55,15 +55,21 @@ from .shapes import SHAPES, make_path
 from .trajectory import Trajectory
 
 __all__ = [
+    "DEFAULTS",
     "KNOBS",
     "METRICS",
     "Knob",
     "RunSpec",
     "SweepError",
+    "draw",
     "expand",
-    "parse_assignment",
+    "flat_values",
+    "knob",
+    "parse_grid",
+    "parse_mc",
     "run_one",
     "sample_seed",
+    "value_columns",
 ]
 
 DISTRIBUTIONS = ("normal", "uniform")
