@@ -188,6 +188,8 @@ def knob(name: str) -> Knob:
     k = KNOBS.get(base)
     if k is not None and (base == name or k.group == "vehicle"):
         return k
+    if k is not None:
+        raise SweepError(f"unknown parameter {name!r} (plant. takes a vehicle parameter; {base!r} is a {k.group} one)")
     names = [*KNOBS, *(f"plant.{n}" for n, v in KNOBS.items() if v.group == "vehicle")]
     close = difflib.get_close_matches(name, names, n=1)
     hint = f"did you mean {close[0]!r}?" if close else "see sweep --help"
