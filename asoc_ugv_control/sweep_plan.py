@@ -388,7 +388,9 @@ def run_one(spec: RunSpec, base: Mapping[str, Any], nominal: Mapping[str, Any]) 
 
     ``base`` holds the study's settings (the command line's path options), ``nominal`` the
     nominal vehicle's mapping. A run that fails (diverges, a bad drawn value) is a row with
-    ``completed`` False and the reason in ``error``, not an exception.
+    ``completed`` False and the reason in ``error``, not an exception; ``completed`` is True
+    for a run that reached the path's end (the controller node's ``complete``) with a finite
+    state, however far from the path (``final_position_error_mm`` says how far).
     """
     vehicle = VehicleParams.from_mapping(nominal)
     try:
