@@ -268,6 +268,7 @@ def test_setup_py_declares_the_expected_scripts() -> None:
         "simulate",
         "run_demo",
         "viewer",
+        "sweep",
     }
     assert set(SCRIPTS) == expected
     assert len(SCRIPTS) == len(set(SCRIPTS))
