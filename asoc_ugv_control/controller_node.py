@@ -143,10 +143,10 @@ class ControllerConfig:
                              gt=0.0, hi=1000.0)
     max_yaw_accel: float = param(2.0, "blend: yaw acceleration of corner and start/stop ramps", unit="rad/s^2",
                                  gt=0.0, hi=1000.0)
-    max_speed: float = param(5.0, "speed limit of the reference: faster paths are time-scaled", unit="m/s",
-                             gt=0.0, hi=1000.0)
-    max_yaw_rate: float = param(10.0, "yaw rate limit of the reference: faster paths are time-scaled", unit="rad/s",
-                                gt=0.0, hi=1000.0)
+    max_speed: float = param(5.0, "speed limit of the reference: faster paths are time-scaled (.inf: none)",
+                             unit="m/s", gt=0.0, allow_inf=True)
+    max_yaw_rate: float = param(10.0, "yaw rate limit of the reference: faster paths are time-scaled (.inf: none)",
+                                unit="rad/s", gt=0.0, allow_inf=True)
     infeasible_path: str = param("scale", "a path over the limits (speed, acceleration, torque_limit): time-scaled "
                                  "to them with a warning, or rejected", choices=("scale", "reject"))
     odom_timeout: float = param(0.25, "odometry or joint states older than this mean zero torque (timer mode)",

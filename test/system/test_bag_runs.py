@@ -44,7 +44,7 @@ def test_recorded_goal_replays_to_the_same_tracking(tmp_path: Path, processes: P
     processes.start("controller", [
         executable("controller"), *ros, "-p", "controller:controller_type:=inverse_dynamics",
         "-p", "controller:lockstep:=true", "-p", "controller:use_sim_time:=true",
-        "-p", "controller:corner:=blend", "-p", "controller:max_accel:=3.0", "-p", "controller:torque_limit:=0.0",
+        "-p", "controller:corner:=blend", "-p", "controller:max_accel:=3.0", "-p", "controller:torque_limit:=.inf",
     ])
     second = tmp_path / "replayed"
     processes.start("recorder", [executable("recorder"), "-o", str(second), "--exclude", "^/clock$"])

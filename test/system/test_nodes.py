@@ -706,7 +706,7 @@ def test_send_path_without_subscriber_times_out() -> None:
     out = subprocess.run([executable("send_path"), "square", "--wait", "0.5"], capture_output=True, text=True,
                          timeout=120, check=False)
     assert out.returncode == 1
-    assert "no subscriber from node 'controller' on /path after 0.5 s" in out.stderr
+    assert "still waiting for controller on /path after 0.5 s (0 subscriber(s) matched)" in out.stderr
 
 
 
@@ -722,7 +722,7 @@ def test_send_path_waits_for_the_controller_not_for_any_subscriber(processes: Pr
     out = subprocess.run([executable("send_path"), "square", "--wait", "10"], capture_output=True, text=True,
                          timeout=120, check=False, env=processes.env)
     assert out.returncode == 1, out.stdout + out.stderr
-    assert "no subscriber from node 'controller'" in out.stderr and "1 other subscriber" in out.stderr
+    assert "still waiting for controller on /path" in out.stderr and "(1 subscriber(s) matched)" in out.stderr
     out = subprocess.run([executable("send_path"), "square", "--wait", "20", "--wait-for", ""], capture_output=True,
                          text=True, timeout=120, check=False, env=processes.env)
     assert out.returncode == 0, out.stdout + out.stderr

@@ -83,7 +83,9 @@ def test_empty_path_at_3_m_s_stops_in_v_squared_over_2a(processes: Processes) ->
 def test_reset_at_speed_aborts_and_stops(processes: Processes) -> None:
     """Wall mode: /simulator/reset while tracking at 2 m/s: abort, hold where the vehicle is, no surge."""
     _sim(processes)
-    _ctl(processes, "-p", "nominal_speed:=2.0", "-p", "max_accel:=2.0")
+    # odom_timeout and max_tick_gap at 1 s: a loaded machine's late odometry is not the fault under test.
+    _ctl(processes, "-p", "nominal_speed:=2.0", "-p", "max_accel:=2.0", "-p", "odom_timeout:=1.0",
+         "-p", "max_tick_gap:=1.0")
     with Probe("reset_probe") as probe:
         odom = probe.record(Odometry, "/odom", keep=_odom)
         cmds = probe.record(Float64MultiArray, "/wheel_torque_controller/commands", keep=lambda m: list(m.data))
@@ -134,9 +136,14 @@ def test_paused_controller_aborts_and_does_not_surge(processes: Processes) -> No
 
 
 def test_tracking_error_bound_aborts_under_a_torque_limit(processes: Processes) -> None:
-    """Lock-step: torque_limit 5 N m on a 20 m/s path: aborted at max_tracking_error, then at rest."""
-    _sim(processes, "-p", "time_mode:=lockstep")
-    _ctl(processes, "-p", "lockstep:=true", "-p", "torque_limit:=5.0", "-p", "nominal_speed:=20.0",
+    """Lock-step: motors weaker than the controller believes (5 N m), a 20 m/s path: aborted at the bound, at rest.
+
+    The controller plans with no torque limit and no speed limit (``max_speed:=.inf``), so its
+    time scaling does not see the motors' limits: the simulator's envelope (5 N m stall, 6 m/s
+    no-load) leaves the vehicle behind its reference until ``max_tracking_error`` aborts.
+    """
+    _sim(processes, "-p", "time_mode:=lockstep", "-p", "torque_limit:=5.0")
+    _ctl(processes, "-p", "lockstep:=true", "-p", "max_speed:=.inf", "-p", "nominal_speed:=20.0",
          "-p", "max_accel:=20.0")
     with Probe("bound_probe") as probe:
         odom = probe.record(Odometry, "/odom", keep=_odom)
