@@ -30,12 +30,6 @@ _TWO_PI = 2.0 * math.pi
 
 
 @njit(**_OPTS)
-def _wrap(e):
-    """``math.remainder(e, 2 pi)`` (numba has no remainder): exact for |e| < pi, as the controller's errors are."""
-    return e - _TWO_PI * np.rint(e / _TWO_PI)
-
-
-@njit(**_OPTS)
 def _law(x, pd, vd, ad, kp, kd, prm, pts, exact, dist, limit, yaw_weight, hold, xc, aq, tau, scratch, state, amat):  # noqa: PLR0912 (the controller's compute, step by step)
     """Torques ``tau`` for plant state ``x`` and reference ``(pd, vd, ad)``; returns the count of limited torques."""
     n = pts.shape[0]
@@ -43,7 +37,7 @@ def _law(x, pd, vd, ad, kp, kd, prm, pts, exact, dist, limit, yaw_weight, hold, 
         xc[j] = x[j]  # the controller's own state vector: pose, velocity, caster headings
     for j in range(3):
         aq[j] = kd[j] * (x[3 + j] - vd[j])
-    e2 = _wrap(x[2] - pd[2])
+    e2 = _kernels.wrap_angle_kernel(x[2] - pd[2])
     aq[0] += kp[0] * (x[0] - pd[0])
     aq[1] += kp[1] * (x[1] - pd[1])
     aq[2] += kp[2] * e2

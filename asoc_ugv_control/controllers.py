@@ -38,7 +38,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from asoc_ugv_sim.model import AsocModel
+from asoc_ugv_sim.model import AsocModel, wrap_angle
 
 from .distribution import DISTRIBUTIONS, YAW_WEIGHT, Distribution, distribute
 from .trajectory import Reference
@@ -125,7 +125,7 @@ class _TorqueController:
             raise ValueError(msg)
         e = self._e
         np.subtract(self._pose, pd, out=e)  # e = X - X_d (docs/model.md, correction 4)
-        e[2] = math.remainder(e[2], _TWO_PI)  # heading error wrapped to [-pi, pi]
+        e[2] = wrap_angle(e[2])  # heading error wrapped to (-pi, pi]
         np.subtract(self._velocity, vd, out=self._edot)
         return omega
 

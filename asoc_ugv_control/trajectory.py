@@ -129,6 +129,8 @@ from typing import Literal
 
 import numpy as np
 
+from asoc_ugv_sim.model import wrap_angle
+
 from .path_pieces import Polyline, RateProfile, TimedMap
 from .spline_path import Quintic, SplineBody, is_sampled_curve, shortest_join, shortest_quintic
 
@@ -464,7 +466,7 @@ class Trajectory:
             here = np.array(start_pose, dtype=float).reshape(-1)
             if here.shape != (3,) or not np.isfinite(here).all():
                 raise TrajectoryError(f"start_pose must be 3 finite numbers, got {start_pose!r}")
-            here[2] = p[0, 2] + (here[2] - p[0, 2] + math.pi) % (2.0 * math.pi) - math.pi  # the short way
+            here[2] = p[0, 2] + wrap_angle(here[2] - p[0, 2])  # the short way
         return _build(p, s, corner=corner, nominal=nominal, lim=lim, first_due=float(first_due),
                       start_v=start_v, here=here, scale=f)
 

@@ -38,6 +38,19 @@ from numba import njit, prange
 _OPTS = {"cache": True, "fastmath": False, "nogil": True, "error_model": "numpy"}
 
 
+
+@njit(cache=True, nogil=True)
+def wrap_angle_kernel(angle: float) -> float:
+    """Wrap ``angle`` [rad] to (-pi, pi]: the compiled twin of :func:`asoc_ugv_sim.model.wrap_angle`.
+
+    The same formula (``a - 2 pi rint(a / 2 pi)``, ``-pi`` to ``pi``), so both give the same float
+    for every input; this one is callable from numba kernels.
+    """
+    wrapped = angle - 2.0 * math.pi * np.rint(angle / (2.0 * math.pi))
+    if wrapped <= -math.pi:
+        wrapped += 2.0 * math.pi
+    return wrapped
+
 @njit(**_OPTS)
 def _solve3_sym(a00, a01, a02, a11, a12, a22, b0, b1, b2, out):
     """Solve a symmetric positive definite 3x3 system by its adjugate."""

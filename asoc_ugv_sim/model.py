@@ -39,6 +39,7 @@ __all__ = ["AsocModel", "ModelVariant", "wrap_angle"]
 
 ModelVariant = Literal["exact", "paper"]
 _VARIANTS = ("exact", "paper")
+_TWO_PI = 2.0 * np.pi
 
 
 def _check_steps(steps: int) -> int:
@@ -49,8 +50,14 @@ def _check_steps(steps: int) -> int:
 
 
 def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
-    """Wrap to (-pi, pi]."""
-    wrapped = np.pi - np.mod(np.pi - np.asarray(angle, dtype=float), 2.0 * np.pi)
+    """Wrap to (-pi, pi] [rad]: the package's one angle wrap (its compiled twin: ``_kernels.wrap_angle_kernel``).
+
+    ``a - 2 pi rint(a / 2 pi)`` returns an angle already in range unchanged, bit for bit
+    (a small tracking error stays exact: ``pi - mod(pi - a, 2 pi)`` would round 1e-20 to 0).
+    """
+    a = np.asarray(angle, dtype=float)
+    wrapped = a - _TWO_PI * np.rint(a / _TWO_PI)
+    wrapped = np.where(wrapped <= -np.pi, wrapped + _TWO_PI, wrapped)  # -pi itself -> pi
     return float(wrapped) if np.ndim(wrapped) == 0 else wrapped
 
 

@@ -24,7 +24,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ._kernels import _solve3_sym
+from ._kernels import _solve3_sym, wrap_angle_kernel
 from .params import VehicleParams
 
 __all__ = ["WheelOdometry", "wrap_angle_kernel"]
@@ -127,16 +127,6 @@ class WheelOdometry:
             Length of the interval [s], > 0.
         """
         _odometry_step(self.pose, self.velocity, dtheta, swivel0, swivel1, dt, self._px, self._py, self._r, self._h_lo)
-
-
-@njit(cache=True, nogil=True)
-def wrap_angle_kernel(angle: float) -> float:
-    """Wrap ``angle`` [rad] to (-pi, pi]: the compiled twin of :func:`asoc_ugv_sim.model.wrap_angle`.
-
-    Same formula as ``wrap_angle`` (``pi - (pi - a) mod 2 pi``), so both give the same
-    float for every input; this one is callable from numba kernels.
-    """
-    return math.pi - (math.pi - angle) % (2.0 * math.pi)
 
 
 @njit(cache=True, nogil=True)

@@ -7,9 +7,10 @@ import math
 import numpy as np
 import pytest
 
+from asoc_ugv_sim._kernels import wrap_angle_kernel
 from asoc_ugv_sim.model import AsocModel, wrap_angle
 from asoc_ugv_sim.params import VehicleParams
-from asoc_ugv_sim.wheel_odometry import WheelOdometry, _odometry_step, wrap_angle_kernel
+from asoc_ugv_sim.wheel_odometry import WheelOdometry, _odometry_step
 
 TABLE2 = VehicleParams.table2()
 # n != 4, unequal mounting radii, L_S / (2 L_O) != 1 (Table II has exactly 1, see docs/model.md)
