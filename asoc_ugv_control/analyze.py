@@ -10,21 +10,30 @@ Reads only what is in each bag: ``/odom`` (ground truth), ``/controller/referenc
 ``/controller/status`` and the bag's metadata (``custom_data``). Prints a table with one
 column per bag, writes ``metrics.json`` and PNG plots into ``--out``.
 
-Time base: header stamps [s] (sim time in the ``sim`` and ``lockstep`` modes). The tracking
-window runs from the status ``tracking`` to ``complete`` (their send times mapped to
-stamp time through ``/odom``), clipped to where the reference exists; without status
-messages it is the span of the reference. Metrics are sampled at the odometry stamps in
-the window, with the reference interpolated linearly to them.
+Time base: header stamps [s] (sim time in the ``sim`` and ``lockstep`` modes), from the
+window's first stamp. The tracking window runs from the control tick that started the path
+(status ``tracking``) to the one that found it complete (status ``complete``): each end is
+the stamp of the reference the controller published in that tick (:mod:`.analysis_window`),
+clipped to where the reference exists; without status messages it is the span of the
+reference. It does not depend on when the recording stopped, so the same lock-step run
+gives the same table. Metrics are sampled at the odometry stamps in the window, with the
+reference interpolated linearly to them.
 
 Speeds: ``rms_speed_mps`` is taken over the cruise, from the first to the last time the
 reference is at 99 % of its peak speed (without the start and stop ramps); corner speeds
 are in percent of the desired speed (``--desired-speed``, else the bag's ``desired_speed``
 metadata, else the reference's peak speed).
 
-Rates: the control rate and its jitter come from the receive (log) times of the torque
-commands (the message has no header), with the jitter of their send (publish) times as well
-(the controller's own timing, without the recorder's); the physics/publish rate from the
-``/odom`` header stamps. Jitter is the standard deviation of the period [ms].
+Rates: in simulated time (metadata ``time_mode`` lockstep or sim, else judged from the pace
+of the stamps against the receive times) each torque command takes the stamp of its tick
+(the reference published after it), which gives the simulated control rate and jitter; the
+commands of the window are those ticks. In wall-clock runs the commands of the window are
+those received in it. Either way the receive (log) times give the wall-clock rate and
+jitter (in lock-step: messages per wall second) and the send (publish) times the send
+jitter (the controller's own timing, without the recorder's); the odometry publish rate
+comes from the ``/odom`` stamps. Jitter is the standard deviation of the period [ms]. The
+table leaves the wall-clock rows out of a simulated run's column (they vary from run to
+run); ``metrics.json`` has them all.
 
 Corners: from the goal path's geometry (``/controller/plan``, else ``/path``: interior poses
 where the direction turns by more than 20 degrees), timed where the reference passes them;
@@ -41,7 +50,6 @@ needed topic (the message names the bag and what is missing), 2 bad arguments.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 from dataclasses import dataclass, field
@@ -63,7 +71,9 @@ from asoc_ugv_sim.bag.views import (
 )
 from asoc_ugv_sim.model import wrap_angle as wrap
 
+from .analysis_window import NO_STAMP, command_stamps_ns, is_simulated, status_window_ns
 from .analyze_plots import write_plots
+from .analyze_table import format_table, write_json
 from .bag_animation import add_animation_arguments, write_animations
 from .metrics import MetricsError, corner_times_from_points, path_corners, tracking_metrics
 
@@ -76,6 +86,7 @@ __all__ = [
     "format_table",
     "main",
     "period_stats",
+    "write_json",
     "write_plots",
 ]
 
@@ -102,6 +113,7 @@ class BagAnalysis:
     metrics: dict[str, float]
     notes: list[str] = field(default_factory=list)
     series: dict[str, np.ndarray] = field(default_factory=dict)
+    simulated: bool = False  # stamps in simulated time (lock-step, sim): wall-clock rows left out of the table
 
 
 def period_stats(times_s: np.ndarray) -> dict[str, float]:
@@ -136,40 +148,22 @@ def _strictly_increasing(t: np.ndarray) -> np.ndarray:
     return np.flatnonzero(keep)
 
 
-def _tracking_window(
-    reader: BagReader,
-    odom_log_s: np.ndarray,
-    odom_stamp_s: np.ndarray,
-    ref_stamp_s: np.ndarray,
-    base_log_ns: int,
-    *,
-    notes: list[str],
-) -> tuple[float, float]:
-    """Window [stamp s] of the tracking run: status tracking..complete, clipped to the reference."""
-    lo, hi = float(ref_stamp_s[0]), float(ref_stamp_s[-1])
+def _tracking_window_ns(reader: BagReader, ref_stamp_ns: np.ndarray, ref_sent_ns: np.ndarray, *,
+                        notes: list[str]) -> tuple[int, int]:
+    """Window [stamp ns] of the tracking run: the ticks of status tracking..complete, clipped to the reference.
+
+    Both ends are stamps of recorded references (:mod:`.analysis_window`), so the window does
+    not move with when the recording stopped. Send times, not receive times: a latched status
+    published before the recorder joined is received (logged) late but keeps its send time.
+    """
+    lo, hi = int(np.min(ref_stamp_ns)), int(np.max(ref_stamp_ns))
     if interface.STATUS_TOPIC not in reader.topics or reader.topics[interface.STATUS_TOPIC].message_count == 0:
         notes.append("no /controller/status: window = span of the reference")
         return lo, hi
-    # Send times, not receive times: a latched status published before the recorder joined
-    # is received (logged) late but keeps its send time.
     _, texts = read_strings(reader, interface.STATUS_TOPIC)
     _, sent_ns = read_times(reader, interface.STATUS_TOPIC)
-    log_s = (sent_ns - base_log_ns) * _NS
-
-    def to_stamp(t_log: float) -> float:
-        return float(np.interp(t_log, odom_log_s, odom_stamp_s))
-
-    starts = [to_stamp(t) for t, s in zip(log_s, texts, strict=True) if s == "tracking"]
-    if starts:
-        lo = max(lo, starts[0])
-        ends = [to_stamp(t) for t, s in zip(log_s, texts, strict=True) if s == "complete" and to_stamp(t) > lo]
-        if ends:
-            hi = min(hi, ends[0])
-        else:
-            notes.append("no 'complete' status after 'tracking': window ends with the reference")
-    else:
-        notes.append("no 'tracking' status: window = span of the reference")
-    return lo, hi
+    start, end = status_window_ns(texts, sent_ns, ref_sent_ns, ref_stamp_ns, notes=notes)
+    return max(lo, start) if start is not None else lo, min(hi, end) if end is not None else hi
 
 
 def _absent_topics(reader: BagReader, path: Path) -> list[str]:
@@ -336,27 +330,49 @@ def _path_corner_times(
     return None
 
 
+def _command_window(
+    reader: BagReader, ref_sent_ns: np.ndarray, ref_stamp_ns: np.ndarray, window_ns: tuple[int, int], *,
+    simulated: bool, odom_log_ns: np.ndarray, odom_stamp_ns: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The torque commands of the window: mask (C,), their stamps [ns] and send times [ns] (all commands).
+
+    Simulated time: each command takes the stamp of its tick's reference (:func:`command_stamps_ns`),
+    so that the same run selects the same commands. Wall clock: the receive times, mapped to
+    stamp time through ``/odom`` (the commands have no header).
+    """
+    tau_log_ns, tau_sent_ns = read_times(reader, interface.COMMAND_TOPIC)
+    if simulated:
+        stamp_ns = command_stamps_ns(tau_sent_ns, ref_sent_ns, ref_stamp_ns)
+        paired = stamp_ns != NO_STAMP
+    else:
+        base_log, base_stamp = int(odom_log_ns[0]), int(odom_stamp_ns[0])
+        o_log, o_stamp = (odom_log_ns - base_log) * _NS, (odom_stamp_ns - base_stamp) * _NS
+        tau_log_s = (tau_log_ns - base_log) * _NS
+        stamp_ns = base_stamp + np.round(np.interp(tau_log_s, o_log, o_stamp) * 1e9).astype(np.int64)
+        edges = [(window_ns[0] - base_stamp) * _NS, (window_ns[1] - base_stamp) * _NS]
+        log_lo, log_hi = np.interp(edges, o_stamp, o_log)
+        paired = (tau_log_s >= log_lo) & (tau_log_s <= log_hi)
+    w = paired & (stamp_ns >= window_ns[0]) & (stamp_ns <= window_ns[1])
+    return w, stamp_ns, tau_sent_ns
+
+
 def _torque_metrics(
     reader: BagReader,
     m: dict[str, float],
     series: dict[str, np.ndarray],
     notes: list[str],
     *,
-    log_window: tuple[float, float],
-    base_log_ns: int,
-    odom_log_s: np.ndarray,
-    odom_stamp_s: np.ndarray,
-    lo: float,
+    commands: tuple[np.ndarray, np.ndarray, np.ndarray],
+    base_stamp_ns: int,
+    simulated: bool,
     torque_limit: float | None,
 ) -> None:
-    """Add the torque peaks, saturation count and control rate of the window [receive s] to ``m``.
+    """Add the torque peaks, saturation count and control rate of the window's commands to ``m``.
 
-    The torques and their times (mapped to stamp time from the window start) go into ``series``.
+    The torques and their times [s of stamp from the window start] go into ``series``.
     """
-    log_lo, log_hi = log_window
+    w, stamp_ns, sent_ns = commands
     tau_log_ns, tau = read_float64_arrays(reader, interface.COMMAND_TOPIC)
-    tau_t = (tau_log_ns - base_log_ns) * _NS
-    w = (tau_t >= log_lo) & (tau_t <= log_hi)
     tau_w = tau[w]
     if not tau_w.size:
         return
@@ -371,13 +387,16 @@ def _torque_metrics(
         m["saturation_count"] = float(np.count_nonzero(mag >= torque_limit * (1.0 - 1e-9)))
     else:
         notes.append("no torque limit (metadata torque_limit or --torque-limit): saturation not counted")
-    for key, value in period_stats(tau_t[w]).items():
+    t_stamp = (stamp_ns[w] - base_stamp_ns) * _NS
+    if simulated:  # one command per tick, at the stamps of the simulated clock
+        sim = period_stats(t_stamp)
+        m["control_rate_sim_hz"], m["control_jitter_sim_ms"] = sim["rate_hz"], sim["jitter_ms"]
+    # Receive times: messages per wall second (in lock-step, how fast the loop ran).
+    for key, value in period_stats((tau_log_ns[w] - tau_log_ns[0]) * _NS).items():
         m[f"control_{key}"] = value
     # Send (publish) times: the controller's own timing, without the recorder's.
-    _, tau_sent_ns = read_times(reader, interface.COMMAND_TOPIC)
-    m["control_send_jitter_ms"] = period_stats((tau_sent_ns[w] - base_log_ns) * _NS)["jitter_ms"]
-    # Receive times of the window, mapped back to stamp time for the plots.
-    series["tau_t"] = np.interp(tau_t[w], odom_log_s, odom_stamp_s) - lo
+    m["control_send_jitter_ms"] = period_stats((sent_ns[w] - sent_ns[0]) * _NS)["jitter_ms"]
+    series["tau_t"] = t_stamp
     series["tau"] = tau_w
 
 
@@ -424,23 +443,28 @@ def analyze_bag(  # noqa: PLR0915 (one pass over the open bag; its parts are the
 
         odom = read_odometry(reader, interface.ODOM_TOPIC)
         ref = read_odometry(reader, interface.REFERENCE_TOPIC)
+        _, ref_sent_ns = read_times(reader, interface.REFERENCE_TOPIC)
         o_idx = _strictly_increasing(odom.stamp_ns)
         r_idx = _strictly_increasing(ref.stamp_ns)
-        # Times [s] relative to the first odometry message, from integer ns: float seconds
-        # since the epoch would round receive times to ~0.2 us.
-        base_stamp, base_log = int(odom.stamp_ns[0]), int(odom.log_time_ns[0])
+        if r_idx.size < 2 or o_idx.size < 2:  # noqa: PLR2004 (a rate needs two stamps)
+            which = interface.ODOM_TOPIC if o_idx.size < 2 else interface.REFERENCE_TOPIC  # noqa: PLR2004 (a rate needs two stamps)
+            msg = f"{path}: fewer than 2 distinct stamps on {which}"
+            raise AnalysisError(msg)
+        # Times [s] from the window's first stamp, from integer ns: float seconds since the epoch
+        # would round receive times to ~0.2 us, and a base that moved with the start of the
+        # recording would move the round-off of every metric with it.
+        window_ns = _tracking_window_ns(reader, ref.stamp_ns, ref_sent_ns, notes=notes)
+        base_stamp, base_log = window_ns[0], int(odom.log_time_ns[0])
         o_stamp = (odom.stamp_ns[o_idx] - base_stamp) * _NS
         o_log = (odom.log_time_ns[o_idx] - base_log) * _NS
         r_stamp = (ref.stamp_ns[r_idx] - base_stamp) * _NS
-        if r_stamp.size < 2 or o_stamp.size < 2:  # noqa: PLR2004 (a rate needs two stamps)
-            which = interface.ODOM_TOPIC if o_stamp.size < 2 else interface.REFERENCE_TOPIC  # noqa: PLR2004 (a rate needs two stamps)
-            msg = f"{path}: fewer than 2 distinct stamps on {which}"
-            raise AnalysisError(msg)
-        lo, hi = _tracking_window(reader, o_log, o_stamp, r_stamp, base_log, notes=notes)
-        in_win = (o_stamp >= lo) & (o_stamp <= hi)
+        hi = (window_ns[1] - base_stamp) * _NS
+        in_win = (o_stamp >= 0.0) & (o_stamp <= hi)
         if np.count_nonzero(in_win) < 2:  # noqa: PLR2004 (an overlap needs two samples)
-            msg = f"{path}: odometry and reference do not overlap in time (window {lo:.3f}..{hi:.3f} s of stamps)"
+            msg = f"{path}: odometry and reference do not overlap in time (window 0..{hi:.3f} s of stamps)"
             raise AnalysisError(msg)
+        simulated = is_simulated(custom.get("time_mode"), float(o_stamp[-1] - o_stamp[0]),
+                                 float(o_log[-1] - o_log[0]), notes)
         sel = o_idx[in_win]
         t = o_stamp[in_win]
         pose = odom.pose[sel]
@@ -470,106 +494,32 @@ def analyze_bag(  # noqa: PLR0915 (one pass over the open bag; its parts are the
         )
         m["desired_speed_mps"] = float(desired_speed)
         if cruise is not None:
-            m["cruise_start_s"], m["cruise_end_s"] = cruise[0] - lo, cruise[1] - lo
+            m["cruise_start_s"], m["cruise_end_s"] = cruise
 
         # The controller's own error topic, as a cross-check of the recomputed error.
         if interface.TRACKING_ERROR_TOPIC not in absent:
-            m.update(_controller_errors(reader, base_stamp_ns=base_stamp, window=(lo, hi)))
+            m.update(_controller_errors(reader, base_stamp_ns=base_stamp, window=(0.0, hi)))
 
-        # Torques and the control rate, on the window mapped to receive time.
+        # Torques and the control rate of the window's commands.
         if interface.COMMAND_TOPIC not in absent:
-            log_window = (float(np.interp(lo, o_stamp, o_log)), float(np.interp(hi, o_stamp, o_log)))
-            _torque_metrics(reader, m, series, notes, log_window=log_window, base_log_ns=base_log, odom_log_s=o_log,
-                            odom_stamp_s=o_stamp, lo=lo, torque_limit=torque_limit)
+            commands = _command_window(reader, ref_sent_ns, ref.stamp_ns, window_ns, simulated=simulated,
+                                       odom_log_ns=odom.log_time_ns[o_idx], odom_stamp_ns=odom.stamp_ns[o_idx])
+            _torque_metrics(reader, m, series, notes, commands=commands, base_stamp_ns=base_stamp,
+                            simulated=simulated, torque_limit=torque_limit)
         for key, value in period_stats(o_stamp[in_win]).items():
             m[f"odom_{key}"] = value
         m["odom_receive_jitter_ms"] = period_stats(o_log[in_win])["jitter_ms"]
 
     err = np.hypot(pose[:, 0] - pose_d[:, 0], pose[:, 1] - pose_d[:, 1])
     series.update(
-        t=t - lo,
+        t=t,
         pose=pose,
         pose_d=pose_d,
         speed=np.hypot(velocity[:, 0], velocity[:, 1]),
         speed_d=np.hypot(velocity_d[:, 0], velocity_d[:, 1]),
         error=err,
     )
-    return BagAnalysis(label, Path(path), m, notes, series)
-
-
-# ---------------------------------------------------------------------------- output
-
-_ROWS: tuple[tuple[str, str, float], ...] = (
-    # (metric key, row title, scale for display)
-    ("duration_s", "tracking time [s]", 1.0),
-    ("rms_position_error_m", "RMS position error [mm]", 1e3),
-    ("max_position_error_m", "max position error [mm]", 1e3),
-    ("final_position_error_m", "final position error [mm]", 1e3),
-    ("rms_heading_error_rad", "RMS heading error [deg]", 180 / math.pi),
-    ("max_heading_error_rad", "max heading error [deg]", 180 / math.pi),
-    ("controller_rms_position_error_m", "RMS error, controller's topic [mm]", 1e3),
-    ("desired_speed_mps", "desired speed [m/s]", 1.0),
-    ("rms_speed_mps", "RMS absolute speed, cruise [m/s]", 1.0),
-    ("n_corners", "corners", 1.0),
-    ("min_corner_speed_pct", "min corner speed [% desired]", 1.0),
-    ("time_to_regain_speed_s", "time to regain speed [s]", 1.0),
-    ("caster_quarter_turn_time_s", "caster 0 swing time [s]", 1.0),
-    ("max_caster_swing_time_s", "slowest caster swing [s]", 1.0),
-    ("max_abs_torque_nm", "torque peak [N m]", 1.0),
-    ("rms_torque_nm", "RMS torque [N m]", 1.0),
-    ("saturation_count", "saturated torque values", 1.0),
-    ("control_rate_hz", "control rate [Hz]", 1.0),
-    ("control_jitter_ms", "control period jitter [ms]", 1.0),
-    ("control_max_period_ms", "control max period [ms]", 1.0),
-    ("control_send_jitter_ms", "control send jitter [ms]", 1.0),
-    ("odom_rate_hz", "odom (physics) rate [Hz]", 1.0),
-    ("odom_jitter_ms", "odom stamp jitter [ms]", 1.0),
-    ("odom_receive_jitter_ms", "odom receive jitter [ms]", 1.0),
-)
-
-
-def _fmt(value: float | None) -> str:
-    if value is None or not math.isfinite(value):
-        return "-"
-    if value != 0 and (abs(value) >= 1e5 or abs(value) < 1e-3):  # noqa: PLR2004 (the range printed without an exponent)
-        return f"{value:.3e}"
-    return f"{value:.4g}"
-
-
-def format_table(results: list[BagAnalysis]) -> str:
-    """Plain-text table: one row per metric, one column per bag."""
-    head = ["metric", *[r.label for r in results]]
-    rows = [head]
-    for key, title, scale in _ROWS:
-        if any(key in r.metrics for r in results):
-            rows.append([title, *[_fmt(r.metrics[key] * scale) if key in r.metrics else "-" for r in results]])
-    widths = [max(len(row[c]) for row in rows) for c in range(len(head))]
-    lines = [
-        "  ".join(cell.ljust(widths[c]) if c == 0 else cell.rjust(widths[c]) for c, cell in enumerate(row))
-        for row in rows
-    ]
-    lines.insert(1, "  ".join("-" * w for w in widths))
-    return "\n".join(lines)
-
-
-def _json_value(v: float) -> float | None:
-    return float(v) if math.isfinite(v) else None
-
-
-def write_json(results: list[BagAnalysis], path: Path) -> None:
-    """Metrics as JSON (NaN as null), with each bag's label, path and notes."""
-    data = {
-        "bags": [
-            {
-                "label": r.label,
-                "path": str(r.path),
-                "metrics": {k: _json_value(v) for k, v in r.metrics.items()},
-                "notes": r.notes,
-            }
-            for r in results
-        ],
-    }
-    path.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+    return BagAnalysis(label, Path(path), m, notes, series, simulated=simulated)
 
 
 def _parser() -> argparse.ArgumentParser:
