@@ -20,12 +20,13 @@ import os
 import shutil
 import signal
 import sys
+import textwrap
 import time
 from datetime import UTC, datetime
 from pathlib import Path
 
 from asoc_ugv_sim import interface
-from asoc_ugv_sim.params import ParameterError, load_vehicle_params
+from asoc_ugv_sim.params import DEFAULT_PARAMS_NAME, ParameterError, default_params_file, load_vehicle_params
 
 from .bag_animation import vehicle_metadata
 from .process_group import ProcessGroup, isolated_ros_env
@@ -38,16 +39,11 @@ _PROGRESS_PERIOD = 2.0  # [s] between two progress lines of a run
 
 
 def _default_config() -> Path:
-    """config/asoc_ugv.yaml from the source tree, else from the installed share/ directory."""
-    here = Path(__file__).resolve().parents[1] / "config" / "asoc_ugv.yaml"
-    if here.exists():
-        return here
+    """The shipped Table II params file (source tree or installed share/), shown as --params' default."""
     try:
-        from ament_index_python.packages import get_package_share_directory  # noqa: PLC0415 (not installed: running from a source tree)
-
-        return Path(get_package_share_directory("asoc_ugv")) / "config" / "asoc_ugv.yaml"
-    except (ImportError, LookupError):
-        return here
+        return default_params_file()
+    except ParameterError:
+        return Path("config") / DEFAULT_PARAMS_NAME  # main() then says that it does not exist
 
 
 def _ros_float(value: float) -> str:
@@ -55,29 +51,53 @@ def _ros_float(value: float) -> str:
     return ".inf" if value == math.inf else repr(float(value))
 
 
+_EPILOG = """\
+Why these defaults: the paper's step trajectory (Section III-B: three 6 m stairs at 3 m/s,
+heading held at 0) on Table II's vehicle, in deterministic lock-step. Corners are blended at
+3 m/s^2, not at the controller's own default max_accel of 1 m/s^2 (meant for hand-sent paths):
+a 90-degree corner at 3 m/s is a velocity change of 3 sqrt(2) = 4.2 m/s, whose blend takes
+1.4 s at 3 m/s^2 and leaves each 2 s leg a cruise at 3 m/s; at 1 m/s^2 it would need 4.2 s, is
+cut to the 2 s a leg allows (2.1 m/s^2) and no leg cruises; the start and stop ramps take 1 s
+instead of 3 s. Every option is stored in the bag's metadata (run_demo.<option>, params_file).
+"""
+
+
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="run_demo", description=__doc__.split("\n\n")[1].replace("\n", " "))
-    p.add_argument("--controller", choices=(*CONTROLLERS, "both"), default="inverse_dynamics")
+    p = argparse.ArgumentParser(prog="run_demo", description=textwrap.fill(" ".join(__doc__.split("\n\n")[1].split())),
+                                epilog=_EPILOG, formatter_class=_HelpFormatter)
+    p.add_argument("--controller", choices=(*CONTROLLERS, "both"), default="inverse_dynamics",
+                   help="control law (both: one run each, side by side)")
     p.add_argument("--shape", default="step", help="path shape for send_path (step, square, circle, figure_eight, ...)")
     p.add_argument("--speed", type=float, default=3.0, help="path speed [m/s]")
     p.add_argument("--size", type=float, default=6.0, help="path size [m] (step length, side, radius)")
     p.add_argument("--steps", type=int, default=3, help="step shape: number of stairs")
     p.add_argument("--corner", choices=("blend", "impulse"), default="blend", help="corner handling of the controller")
-    p.add_argument("--max-accel", type=float, default=3.0, help="blend: acceleration of corner ramps [m/s^2]")
+    p.add_argument("--max-accel", type=float, default=3.0,
+                   help="blend: acceleration of corner ramps [m/s^2] (the controller's own default is 1)")
     p.add_argument("--heading", type=float, default=0.0, help="vehicle heading along the path [rad]")
     p.add_argument("--torque-limit", type=float, default=math.inf,
-                   help="controller's per-wheel torque limit [N m] (default inf: none; the simulator clamps at its "
+                   help="controller's per-wheel torque limit [N m] (inf: none; the simulator clamps at its "
                    "motor limits)")
     p.add_argument("--model", choices=("exact", "paper"), default="exact", help="model of plant and controller")
     p.add_argument("--time-mode", choices=("lockstep", "wall"), default="lockstep", help="simulator time mode")
-    p.add_argument("--params", type=Path, default=None, help="ROS 2 params YAML (default: config/asoc_ugv.yaml)")
+    p.add_argument("--params", type=Path, default=_default_config(),
+                   help="ROS 2 params YAML with the vehicle (e.g. config/three_caster.yaml)")
     p.add_argument("--out", type=Path, default=Path("out/demo"), help="output directory (a new run folder inside)")
     p.add_argument("--timeout", type=float, default=300.0, help="wall-clock limit per run [s]")
-    p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: random in 1..100)")
+    p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (None: random in 1..100)")
     p.add_argument("--no-animation", action="store_true", help="do not write analysis/animation.gif")
     p.add_argument("--viewer", action="store_true",
                    help="also start the live 3D view (Foxglove WebSocket on ws://localhost:8765)")
     return p
+
+
+class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
+    """Every default in --help, and the epilog as written."""
+
+
+def _options_meta(args: argparse.Namespace) -> dict[str, str]:
+    """Every option of the run as bag metadata (``run_demo.<option>``), so that a bag says how it was made."""
+    return {f"run_demo.{k}": str(v) for k, v in sorted(vars(args).items())}
 
 
 def _bin(name: str) -> str:
@@ -200,6 +220,8 @@ def _run_one(args: argparse.Namespace, controller: str, run_dir: Path, params: P
     if math.isfinite(args.torque_limit):
         meta["torque_limit"] = args.torque_limit
     meta.update(_vehicle_meta(params))
+    meta.update(_options_meta(args))
+    meta["params_file"] = str(params)
     rec_argv = [_bin("recorder"), "--output", str(bag)]
     for key, value in meta.items():
         rec_argv += ["--meta", f"{key}={value}"]
@@ -281,7 +303,7 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     signal.signal(signal.SIGTERM, _exit_on_signal)
     signal.signal(signal.SIGHUP, _exit_on_signal)
-    params = args.params or _default_config()
+    params = args.params
     if not params.exists():
         print(f"run_demo: params file {params} does not exist", file=sys.stderr)
         return 2

@@ -38,7 +38,7 @@ from rclpy.exceptions import (
 )
 from rclpy.parameter import Parameter
 
-from .params import _ARRAYS, _SCALARS, ParameterError, VehicleParams
+from .params import _ARRAYS, _SCALARS, ParameterError, VehicleParams, default_params_file, load_params_section
 
 __all__ = [
     "NodeContext",
@@ -360,19 +360,43 @@ def _vehicle_spec(name: str) -> tuple[str, ParamSpec, Any]:
     return "double_array", ParamSpec(f"{text} ({sym})", unit), default
 
 
+def _default_vehicle(node: Any, prefix: str) -> dict[str, Any]:
+    """The shipped vehicle (``config/asoc_ugv.yaml``) as defaults, for a command line that sets no ``vehicle.*``.
+
+    Only for a node started by :func:`~asoc_ugv_sim.node_runtime.run_node` (a
+    :class:`NodeContext`, which knows its command line): with neither a params file holding
+    a ``vehicle`` block nor a ``-p vehicle.*`` override, the node runs the Table II vehicle
+    of :func:`~asoc_ugv_sim.params.default_params_file` and logs which file that is.
+    Otherwise (a partial vehicle is a mistake, not a request for defaults) none.
+    """
+    context = node.context
+    if not isinstance(context, NodeContext):
+        return {}
+    if any(name.startswith(prefix) for _, _, values in context.params_file_sections for name in _flatten(values)):
+        return {}
+    if any(name.startswith(prefix) for name in context.override_names):
+        return {}
+    path = default_params_file()
+    vehicle = load_params_section(path).get("vehicle", {})
+    node.get_logger().info(f"no params file with a vehicle given: the vehicle of {path}")
+    return {k: list(v) if isinstance(v, (list, tuple)) else v for k, v in vehicle.items()}
+
+
 def declare_vehicle_params(node: Any, prefix: str = "vehicle.") -> VehicleParams:
     """Declare ``vehicle.*`` on ``node`` and build the :class:`VehicleParams` they describe.
 
-    The scalar constants have no default: a node started without the params file
-    stops with a message saying so. The nodes declare their vehicle last, so this
-    then checks the params files for keys the node does not declare
-    (:func:`check_params_file`), before the node logs that it started.
+    The scalar constants have no default in general: a node whose command line names
+    none of them runs the shipped Table II vehicle (:func:`_default_vehicle`, with an
+    info line naming the file); one that sets only some stops with a message saying so.
+    The nodes declare their vehicle last, so this then checks the params files for keys
+    the node does not declare (:func:`check_params_file`), before the node logs that it started.
     """
     values: dict[str, Any] = {}
+    shipped = _default_vehicle(node, prefix)
     for f in fields(VehicleParams):
         kind, spec, default = _vehicle_spec(f.name)
         name = prefix + f.name
-        value = _declare_one(node, name, kind, default, spec)
+        value = _declare_one(node, name, kind, shipped.get(f.name, default), spec)
         if value is None:
             raise ParameterError(
                 f"{name}: not set ({spec.text()}); physical constants have no default: "

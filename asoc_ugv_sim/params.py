@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -26,11 +27,16 @@ import numpy as np
 import yaml
 
 __all__ = [
+    "DEFAULT_PARAMS_NAME",
     "ParameterError",
     "VehicleParams",
+    "default_params_file",
     "load_params_section",
     "load_vehicle_params",
 ]
+
+DEFAULT_PARAMS_NAME = "asoc_ugv.yaml"  # the Table II vehicle, in config/
+_PACKAGE = "asoc_ugv"
 
 
 class ParameterError(ValueError):
@@ -246,3 +252,36 @@ def load_vehicle_params(path: str | Path, node_name: str | None = None) -> Vehic
     if "vehicle" not in section:
         raise ParameterError(f"params file {path}: no 'vehicle' parameters found")
     return VehicleParams.from_mapping(section["vehicle"])
+
+
+def _params_file_candidates(name: str) -> list[Path]:
+    """Where a shipped params file ``config/<name>`` may be: source tree, ament index, this prefix's share/."""
+    places = [Path(__file__).resolve().parents[1] / "config" / name]
+    try:
+        from ament_index_python.packages import get_package_share_directory  # noqa: PLC0415 (optional: only with an ament install)
+
+        places.append(Path(get_package_share_directory(_PACKAGE)) / "config" / name)
+    except (ImportError, LookupError, OSError, ValueError):  # no ament install, or the package not in it
+        pass
+    places.append(Path(sys.prefix) / "share" / _PACKAGE / "config" / name)
+    return places
+
+
+def default_params_file(name: str = DEFAULT_PARAMS_NAME) -> Path:
+    """The params file ``config/<name>`` shipped with the package, wherever it is installed.
+
+    Looks in the source tree beside this package first (a checkout, an editable install),
+    then in the installed ``share/asoc_ugv/config`` (found through the ament index, else
+    under ``sys.prefix``), so that it works from any working directory. ``name`` is
+    ``asoc_ugv.yaml`` (Table II's vehicle) or another shipped file such as ``three_caster.yaml``.
+
+    Raises
+    ------
+    ParameterError
+        The file is in none of these places (the message lists them).
+    """
+    places = _params_file_candidates(name)
+    for place in places:
+        if place.is_file():
+            return place
+    raise ParameterError(f"params file {name}: not found in {', '.join(map(str, places))}")

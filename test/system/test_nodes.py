@@ -680,7 +680,8 @@ def test_bad_parameters_exit_nonzero_naming_them(processes: Processes) -> None:
         "ctl_type": (node("controller", "controller_type:=pid"), "controller_type: must be one of"),
         "ctl_vehicle": (node("controller", "vehicle.wheel_radius:=0.0"),
                         "vehicle.wheel_radius: must be > 0"),
-        "ctl_no_params": ([executable("controller")], "vehicle.chassis_mass: not set"),
+        "ctl_no_params": ([executable("controller"), "--ros-args", "-p", "vehicle.chassis_mass:=1.0"],
+                          "vehicle.chassis_inertia: not set"),
         "ctl_kp": (node("controller", "kp:=-1.0"), "kp: must be > 0"),
     }
     procs = {name: processes.start(name, argv) for name, (argv, _) in cases.items()}
