@@ -45,7 +45,7 @@ from .metrics import tracking_metrics
 from .shapes import make_path
 from .trajectory import Trajectory
 
-__all__ = ["PAPER", "ClosedLoopRun", "aligned_headings", "main", "run_study", "simulate"]
+__all__ = ["PAPER", "ClosedLoopRun", "aligned_headings", "is_table2", "main", "run_study", "simulate", "vehicle_line"]
 
 Controller = InverseDynamicsController | KinematicController
 
@@ -342,15 +342,34 @@ def _fmt(value: float | None, fmt: str, scale: float) -> str:
     return fmt.format(value * scale)
 
 
-def format_table(rows: list[Row]) -> str:
-    """The one table: ours, with the paper's value in brackets where the paper reports it."""
+def is_table2(params: VehicleParams) -> bool:
+    """Whether ``params`` is Table II's vehicle (to rounding of the YAML): the only one the paper's values are for."""
+    ours, table2 = params.to_mapping(), VehicleParams.table2().to_mapping()
+    return ours.keys() == table2.keys() and all(
+        np.shape(ours[k]) == np.shape(table2[k]) and np.allclose(ours[k], table2[k], rtol=1e-9, atol=1e-12)
+        for k in ours
+    )
+
+
+def vehicle_line(params: VehicleParams, source: Path | None) -> str:
+    """The vehicle a study ran, in one line: its casters, where it came from, whether it is Table II's."""
+    where = f"from {source}" if source is not None else "built in (VehicleParams.table2())"
+    kind = "Table II's vehicle" if is_table2(params) else "not Table II's vehicle: the paper's values are not shown"
+    return f"vehicle: {params.n_casters} casters, {where}; {kind}"
+
+
+def format_table(rows: list[Row], *, paper_values: bool = True) -> str:
+    """The one table: ours, with the paper's value in brackets where the paper reports it (``paper_values``).
+
+    The paper's values are for Table II's vehicle only: pass ``paper_values=False`` for another.
+    """
     head = ["trajectory", "corners", "plant", "controller"] + [c[1] for c in _COLUMNS] + ["peak tau N m"]
     body = []
     for r in rows:
         paper = PAPER[r.scenario][r.paper_key] if r.plant == _PAPER_PLANT_COMPARED and r.controller in (
             "id_paper",
             "kinematic",
-        ) else {}
+        ) and paper_values else {}
         cells = [r.scenario, r.corner, r.plant, r.controller_label]
         for key, _, scale, fmt in _COLUMNS:
             text = _fmt(r.metrics.get(key), fmt, scale)
@@ -532,11 +551,14 @@ def main(argv: list[str] | None = None) -> int:
     start = time.perf_counter()
     rows = run_study(params, quick=args.quick)
     elapsed = time.perf_counter() - start
-    print(format_table(rows))
+    table2 = is_table2(params)
+    print(vehicle_line(params, args.params))
+    print(format_table(rows, paper_values=table2))
     print(
-        "\n[x]: the paper's value (Section III-B) beside our run of the paper's setting (paper-model plant);"
-        " heading [0] stands for the paper's 'negligible', kinematic corner speed [0] for 'approaches zero'."
-        f"\n{len(rows)} runs, controller {CONTROL_RATE:g} Hz ZOH, plant RK4 {PHYSICS_RATE:g} Hz, {elapsed:.1f} s."
+        ("\n[x]: the paper's value (Section III-B) beside our run of the paper's setting (paper-model plant);"
+         " heading [0] stands for the paper's 'negligible', kinematic corner speed [0] for 'approaches zero'."
+         if table2 else "")
+        + f"\n{len(rows)} runs, controller {CONTROL_RATE:g} Hz ZOH, plant RK4 {PHYSICS_RATE:g} Hz, {elapsed:.1f} s."
         " See docs/control.md for the reconstruction and every difference."
     )
     written = [] if args.no_plots else write_plots(args.out, rows)
