@@ -13,6 +13,10 @@ inverse dynamics: 2.8 mm RMS, minimum corner speed 71 %, i.e. 1/sqrt(2) of a
 * heading error below 1 mrad (the symmetric vehicle never excites yaw);
 * minimum speed at the corners between 60 % and 80 % of 3 m/s;
 * a bag with every topic the analysis needs and the six plots.
+
+Two runs of the same lock-step demo print the same table, to the last digit (the
+metrics' window is the path's, not the recording's), and the shipped 3-caster example
+vehicle runs the demo as well.
 """
 
 from __future__ import annotations
@@ -74,6 +78,44 @@ def test_run_demo_drives_the_step_path_and_reports_metrics_within_readme_bounds(
     assert metrics["n_corners"] >= 5  # 3 stairs: 5 turns between 6 legs
     # Nothing left behind: every process the demo started has exited.
     assert _our_children() <= before
+
+
+def _table(stdout: str) -> str:
+    """The metrics table run_demo prints: from its header to the line before the notes / the metrics path."""
+    lines = stdout.splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith("metric "))
+    end = next(i for i in range(start, len(lines)) if lines[i].startswith(("note [", "metrics:")))
+    return "\n".join(lines[start:end])
+
+
+def _run_demo(out: Path, *args: str) -> subprocess.CompletedProcess[str]:
+    argv = [executable("run_demo"), "--out", str(out), "--domain-id", str(DOMAIN_ID), "--no-animation", *args]
+    proc = subprocess.run(argv, capture_output=True, text=True, timeout=240, check=False)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    return proc
+
+
+def test_the_same_lockstep_run_prints_the_same_table_every_time(tmp_path: Path) -> None:
+    # The recordings of two runs end a different number of ticks after completion (the
+    # recorder is stopped by wall-clock events): the table must not depend on that.
+    first = _table(_run_demo(tmp_path / "a", "--controller", "kinematic").stdout)
+    second = _table(_run_demo(tmp_path / "b", "--controller", "kinematic").stdout)
+    assert first == second
+    assert "control rate, simulated [Hz]" in first and "wall clock" not in first
+    assert "odom publish rate, simulated [Hz]" in first
+
+
+def test_the_three_caster_example_vehicle_runs_the_demo(tmp_path: Path) -> None:
+    three = REPO / "config" / "three_caster.yaml"
+    proc = _run_demo(tmp_path, "--params", str(three), "--steps", "1", "--size", "2", "--speed", "1.5")
+    assert "path complete" in proc.stdout
+    (run_dir,) = tmp_path.iterdir()
+    doc = json.loads((run_dir / "analysis" / "metrics.json").read_text())["bags"][0]
+    metrics = doc["metrics"]
+    assert metrics["rms_position_error_m"] < README_BOUNDS["rms_position_error_m"], metrics
+    assert "wheel5_max_abs_torque_nm" in metrics and "wheel6_max_abs_torque_nm" not in metrics  # 2 x 3 wheels
+    meta = (run_dir / "bag_inverse_dynamics" / "metadata.yaml").read_text()
+    assert str(three) in meta  # the run's options, the params file among them, are in the bag
 
 
 def test_run_demo_rejects_bad_options_with_a_clear_message(tmp_path: Path) -> None:

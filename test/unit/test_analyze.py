@@ -378,3 +378,62 @@ def test_corner_times_follow_the_path_order() -> None:
     np.testing.assert_allclose(corner_times_from_points(t, pos, corners), [1.0, 2.0, 3.0, 4.0, 5.0], atol=0.011)
     # A record that stops before the last corners leaves them out.
     np.testing.assert_allclose(corner_times_from_points(t[:260], pos[:260], corners), [1.0, 2.0], atol=0.011)
+
+
+# -- the window from the controller's ticks, simulated rates, the table's rows -----------------
+
+
+def test_window_ends_are_the_stamps_of_the_ticks_that_started_and_completed() -> None:
+    from asoc_ugv_control.analysis_window import status_window_ns
+
+    # Ticks every 10 ms of send time, stamps 5 ms apart (simulated time runs slower here):
+    # the status goes out in a tick before its reference, which carries the tick's stamp.
+    ref_sent = 1_000 + 10_000 * np.arange(20)
+    ref_stamp = 7_000_000 + 5_000_000 * np.arange(20)
+    texts = ["idle", "tracking", "complete"]
+    sent = np.array([0, ref_sent[3] - 50, ref_sent[15] - 50])
+    notes: list[str] = []
+    assert status_window_ns(texts, sent, ref_sent, ref_stamp, notes=notes) == (int(ref_stamp[3]), int(ref_stamp[15]))
+    assert notes == []
+    # However late the recording stops (more references after 'complete'), the window is the same.
+    longer = 1_000 + 10_000 * np.arange(40), 7_000_000 + 5_000_000 * np.arange(40)
+    assert status_window_ns(texts, sent, *longer, notes=notes) == (int(ref_stamp[3]), int(ref_stamp[15]))
+    # Without 'complete' the window runs on (the caller clips it to the reference), noted.
+    assert status_window_ns(texts[:2], sent[:2], ref_sent, ref_stamp, notes=notes) == (int(ref_stamp[3]), None)
+    assert "no 'complete' status" in notes[-1]
+
+
+def test_a_command_takes_the_stamp_of_its_ticks_reference() -> None:
+    from asoc_ugv_control.analysis_window import NO_STAMP, command_stamps_ns
+
+    # Ticks 0..4 send a command then a reference; tick 2 (idle) sends a command only.
+    cmd_sent = np.array([10, 20, 30, 40, 50])
+    ref_sent = np.array([11, 21, 41, 51])
+    ref_stamp = np.array([100, 200, 400, 500])
+    assert command_stamps_ns(cmd_sent, ref_sent, ref_stamp).tolist() == [100, 200, NO_STAMP, 400, 500]
+
+
+def test_simulated_run_table_shows_stamp_rates_and_no_wall_clock_rows(tmp_path: Path) -> None:
+    from asoc_ugv_control.analyze import format_table
+
+    write_synthetic_bag(tmp_path / "sim", synthetic_run(), custom={"time_mode": "lockstep"})
+    result = analyze_bag(tmp_path / "sim", desired_speed=1.0)
+    assert result.simulated
+    table = format_table([result])
+    assert "odom publish rate, simulated [Hz]" in table
+    assert "wall clock" not in table
+    assert "control rate, wall clock" not in table
+    assert result.metrics["control_rate_hz"] > 0  # kept in the JSON
+    wall = analyze_bag(tmp_path / "sim", desired_speed=1.0)
+    wall.simulated = False
+    assert "control rate, wall clock [Hz]" in format_table([wall])
+    assert "odom publish rate, stamp time [Hz]" in format_table([wall])
+
+
+def test_wheel_labels_and_the_minimum_heading_span() -> None:
+    from asoc_ugv_control.analyze_plots import min_span_limits, wheel_labels
+
+    assert wheel_labels(6) == ["c0 R", "c0 L", "c1 R", "c1 L", "c2 R", "c2 L"]
+    lo, hi = min_span_limits([np.array([1e-15, -1e-15, 0.0])], 2.0)
+    assert (lo, hi) == pytest.approx((-1.0, 1.0))
+    assert min_span_limits([np.array([0.0, 10.0])], 2.0) is None

@@ -101,3 +101,29 @@ def test_study_corner_handling_findings(study: dict[tuple[str, str, str, str], d
             m = study[("step", corner, plant, ctrl)]
             assert m["max_heading_error_rad"] < 1e-6  # heading held at 0 (symmetric vehicle)
             assert m["n_corners"] == 5.0
+
+
+def test_own_vehicle_is_named_and_gets_no_paper_values(tmp_path: Path) -> None:
+    # The shipped 3-caster example runs offline as a user runs it; the paper's bracketed
+    # values are for Table II's vehicle only, so none appear, and the vehicle is named.
+    from asoc_ugv_sim.params import default_params_file
+
+    three = default_params_file("three_caster.yaml")
+    proc = subprocess.run(
+        [executable("reproduce"), "--quick", "--no-plots", "--params", str(three), "--out", str(tmp_path)],
+        capture_output=True, text=True, timeout=180, check=False,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert f"vehicle: 3 casters, from {three}; not Table II's vehicle" in proc.stdout
+    assert "[" not in proc.stdout.split("vehicle:", 1)[1]
+    doc = json.loads((tmp_path / "reproduce.json").read_text())
+    assert len(doc["settings"]["vehicle"]["caster_mount_angle"]) == 3
+
+
+def test_table2_vehicle_is_recognised_from_the_shipped_file() -> None:
+    from asoc_ugv_control.reproduce import is_table2, vehicle_line
+    from asoc_ugv_sim.params import VehicleParams, default_params_file, load_vehicle_params
+
+    assert is_table2(load_vehicle_params(default_params_file()))
+    assert not is_table2(load_vehicle_params(default_params_file("three_caster.yaml")))
+    assert vehicle_line(VehicleParams.table2(), None).startswith("vehicle: 4 casters, built in")
