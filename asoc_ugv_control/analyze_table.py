@@ -52,9 +52,14 @@ ROWS: tuple[tuple[str, str, float, bool], ...] = (
 )
 
 
+_ROUND_OFF = 1e-9  # a shown value below this is floating-point round-off of a zero (a jitter of exact 5 ms steps)
+
+
 def _fmt(value: float | None) -> str:
     if value is None or not math.isfinite(value):
         return "-"
+    if abs(value) < _ROUND_OFF:
+        return "0"
     if value != 0 and (abs(value) >= 1e5 or abs(value) < 1e-3):  # noqa: PLR2004 (the range printed without an exponent)
         return f"{value:.3e}"
     return f"{value:.4g}"

@@ -205,6 +205,8 @@ def _run_one(args: argparse.Namespace, controller: str, run_dir: Path, params: P
         "-p",
         f"controller:max_accel:={args.max_accel}",
         "-p",
+        f"controller:nominal_speed:={args.speed}",
+        "-p",
         f"controller:torque_limit:={_ros_float(args.torque_limit)}",
     ]
     # What the analysis needs to know and cannot see in the messages goes into the bag's metadata.
@@ -225,7 +227,10 @@ def _run_one(args: argparse.Namespace, controller: str, run_dir: Path, params: P
     rec_argv = [_bin("recorder"), "--output", str(bag)]
     for key, value in meta.items():
         rec_argv += ["--meta", f"{key}={value}"]
-    path_argv = [_bin("send_path"), "--shape", args.shape, "--speed", str(args.speed), "--heading", str(args.heading)]
+    # Untimed (no send_path --speed): the controller times the path at its nominal_speed with a
+    # start and a stop ramp at max_accel. A path stamped at a constant speed would arrive at its
+    # last pose at full speed (every stamp is honoured), overshoot it and come back.
+    path_argv = [_bin("send_path"), "--shape", args.shape, "--heading", str(args.heading)]
     path_argv += ["--size", str(args.size), "--steps", str(args.steps)]
     path_argv += ["--wait-for", "controller,recorder"]  # the goal must reach the bag as well
     print(f"[{controller}] ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, logs in {run_dir / controller}")
