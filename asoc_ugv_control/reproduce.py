@@ -505,11 +505,13 @@ def write_plots(out: Path, rows: list[Row]) -> list[Path]:  # noqa: PLR0915 (one
 
     err = lambda r: np.hypot(r.pose[:, 0] - r.pose_d[:, 0], r.pose[:, 1] - r.pose_d[:, 1]) * 1e3  # noqa: E731 (a one-line helper of these plots)
     series("trajectory1", "fig7_trajectory1_error.png", "position error [mm]", err, log=True)
-    series("step", "fig9_step_heading.png", "heading phi [rad]", lambda r: r.pose[:, 2], log=False)
+    # Angles on plots in degrees, as analyze draws them (tables: heading error in mrad in both).
+    series("step", "fig9_step_heading.png", "heading phi [deg]", lambda r: np.degrees(r.pose[:, 2]), log=False)
     series(
         "step", "fig10_step_speed.png", "speed [m/s]", lambda r: np.hypot(r.velocity[:, 0], r.velocity[:, 1]), log=False
     )
-    series("step", "fig11_step_caster.png", "caster 0 heading alpha [rad]", lambda r: r.alpha[:, 0], log=False)
+    series("step", "fig11_step_caster.png", "caster 0 heading alpha [deg]", lambda r: np.degrees(r.alpha[:, 0]),
+           log=False)
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     for ax, scenario in zip(axes, ("trajectory1", "step"), strict=True):
