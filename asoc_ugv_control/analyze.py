@@ -400,6 +400,13 @@ def _torque_metrics(
     series["tau"] = tau_w
 
 
+def _odom_rates(stamp_s: np.ndarray, log_s: np.ndarray) -> dict[str, float]:
+    """Publish rate and jitter of ``/odom`` from its stamps [s], and its receive jitter from the log times [s]."""
+    out = {f"odom_{key}": value for key, value in period_stats(stamp_s).items()}
+    out["odom_receive_jitter_ms"] = period_stats(log_s)["jitter_ms"]
+    return out
+
+
 def analyze_bag(  # noqa: PLR0915 (one pass over the open bag; its parts are the helpers above)
     path: Path,
     label: str | None = None,
@@ -499,16 +506,13 @@ def analyze_bag(  # noqa: PLR0915 (one pass over the open bag; its parts are the
         # The controller's own error topic, as a cross-check of the recomputed error.
         if interface.TRACKING_ERROR_TOPIC not in absent:
             m.update(_controller_errors(reader, base_stamp_ns=base_stamp, window=(0.0, hi)))
-
         # Torques and the control rate of the window's commands.
         if interface.COMMAND_TOPIC not in absent:
             commands = _command_window(reader, ref_sent_ns, ref.stamp_ns, window_ns, simulated=simulated,
                                        odom_log_ns=odom.log_time_ns[o_idx], odom_stamp_ns=odom.stamp_ns[o_idx])
             _torque_metrics(reader, m, series, notes, commands=commands, base_stamp_ns=base_stamp,
                             simulated=simulated, torque_limit=torque_limit)
-        for key, value in period_stats(o_stamp[in_win]).items():
-            m[f"odom_{key}"] = value
-        m["odom_receive_jitter_ms"] = period_stats(o_log[in_win])["jitter_ms"]
+        m.update(_odom_rates(o_stamp[in_win], o_log[in_win]))
 
     err = np.hypot(pose[:, 0] - pose_d[:, 0], pose[:, 1] - pose_d[:, 1])
     series.update(
