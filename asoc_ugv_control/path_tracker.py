@@ -9,6 +9,15 @@ torque), the status changes to publish in order, and the log lines
 (:class:`Event`) the node emits. The node only converts messages and runs the
 control law.
 
+Outcomes (for the goal bookkeeping, :mod:`~asoc_ugv_control.goal_tracker`)
+    A path may carry a ``tag`` (who sent it: an action goal; None for ``/path``).
+    :attr:`Output.taken` lists the paths taken in a call, ``(tag, None)`` started
+    (an empty path: its stop began) or ``(tag, why)`` rejected; :attr:`Output.ended`
+    is ``(tag, outcome)`` when the tracked path ended: ``complete`` or ``aborted:
+    <why>`` (a path aborted, not a hold). :meth:`PathTracker.release` hands the
+    vehicle to another source of references (velocity commands) and
+    :meth:`PathTracker.stop_from` starts the active stop whatever was tracked.
+
 States (the status strings)
     ``idle`` (no path yet, or stopping and holding after an empty path),
     ``tracking``, ``complete`` (the reference ended and the vehicle is within
@@ -81,6 +90,7 @@ __all__ = [
     "PathTracker",
     "PreparedPath",
     "TrackerConfig",
+    "build_trajectory",
     "check_path",
     "describe_path",
 ]
@@ -142,6 +152,7 @@ class PreparedPath:
     poses: np.ndarray | None = None  # (N, 3) x [m], y [m], yaw [rad]; N = 0: stop and hold
     stamps: np.ndarray | None = None  # (N,) [s]
     trajectory: Trajectory | None = None  # None with poses: built at the tick (no state yet, or empty)
+    tag: Any = None  # who sent the path (an action goal), None: /path
 
 
 @dataclass
@@ -153,6 +164,8 @@ class Output:
     started: bool = False  # a trajectory was installed (the law's counters start again)
     statuses: list[str] = field(default_factory=list)  # status changes to publish
     events: list[Event] = field(default_factory=list)  # log lines
+    taken: list[tuple[Any, str | None]] = field(default_factory=list)  # (tag, None: started | why: rejected)
+    ended: tuple[Any, str] | None = None  # (tag, "complete" or "aborted: <why>") of the path that ended
 
 
 def describe_path(poses: np.ndarray, stamps: np.ndarray, nominal_speed: float) -> list[Event]:
@@ -213,6 +226,52 @@ def check_path(poses: np.ndarray, stamps: np.ndarray, max_coordinate: float, max
     return None
 
 
+def build_trajectory(config: TrackerConfig, poses: np.ndarray, stamps: np.ndarray, pose: np.ndarray, *,
+                     velocity: np.ndarray | None = None, now_ns: int | None = None,
+                     last_tick_ns: int = 0) -> tuple[Trajectory, list[Event]]:
+    """Build the trajectory of a path for a vehicle at ``pose`` (prepended if away from the start).
+
+    Reads only the configuration, so a worker thread may call it (:meth:`PathTracker.build`).
+    ``velocity`` (3,): the vehicle's inertial velocity (a preemption at speed
+    starts the reference with it); ``now_ns`` [ns]: the time the path is
+    taken (absolute stamps are due relative to it; the trajectory starts
+    there). Without it (the worker thread) ``last_tick_ns`` [ns] resolves
+    absolute stamps and the trajectory starts when installed.
+
+    Raises
+    ------
+    TrajectoryError
+        If the poses or stamps cannot make a trajectory, it lasts beyond ``max_path_duration``,
+        or it exceeds the limits with ``infeasible_path`` "reject".
+    """
+    cfg = config
+    events = []
+    now = (last_tick_ns if now_ns is None else now_ns) * 1e-9  # [s]
+    stamps, kind = due_times(stamps, now)
+    first = poses[0]
+    dist = math.hypot(pose[0] - first[0], pose[1] - first[1])
+    dyaw = float(wrap_angle(pose[2] - first[2]))
+    if dist > cfg.start_tolerance or abs(dyaw) > cfg.start_yaw_tolerance:
+        here = np.array((pose[0], pose[1], first[2] + dyaw))
+        lead = max(dist / cfg.nominal_speed, abs(dyaw) / cfg.nominal_yaw_rate)  # [s]
+        poses = np.vstack((here, poses))
+        stamps = np.concatenate(([stamps[0] - lead], stamps))
+        events.append(Event(logging.INFO, f"vehicle {dist:.3f} m, {dyaw:.3f} rad from the path's start: "
+                                          "prepending the current pose"))
+    planned = plan(
+        poses, stamps, limits=cfg.limits(), kind=kind, infeasible=cfg.infeasible_path,
+        nominal_speed=cfg.nominal_speed, nominal_yaw_rate=cfg.nominal_yaw_rate, corner=cfg.corner,
+        first_due=float(stamps[0]) if kind != "untimed" else 0.0, start_velocity=velocity, start_pose=pose,
+    )
+    events.extend(Event(logging.WARNING, text) for text in planned.warnings)
+    traj = planned.trajectory
+    traj.origin_ns = now_ns
+    if not traj.duration <= cfg.max_path_duration:  # also NaN
+        raise TrajectoryError(f"path duration {traj.duration:.6g} s > max_path_duration "
+                              f"{cfg.max_path_duration:g} s")
+    return traj, events
+
+
 class ProgressChecker:
     """Nav2's SimpleProgressChecker for a reference: the vehicle must move when it should.
 
@@ -262,7 +321,8 @@ class PathTracker:
 
     def __init__(self, config: TrackerConfig) -> None:
         self.config = config
-        self._pending: tuple[np.ndarray, np.ndarray] | None = None  # to build at the next valid tick
+        self._pending: tuple[np.ndarray, np.ndarray, Any] | None = None  # to build at the next valid tick, tag
+        self._tag: Any = None  # the tag of the path tracked or held after completion
         self._trajectory: Trajectory | None = None
         self._stop: StopProfile | None = None  # stopping, then holding its rest pose
         self._stop_t0_ns = 0  # [ns] when the stop began
@@ -308,6 +368,15 @@ class PathTracker:
                 or self._restop is not None)
 
     @property
+    def tag(self) -> Any:
+        """The tag of the path being tracked (also once complete), None otherwise."""
+        return self._tag if self._trajectory is not None else None
+
+    def stopped(self, now_ns: int) -> bool:
+        """Whether an active stop has brought the reference to rest by ``now_ns`` [ns]."""
+        return self._stop is not None and (now_ns - self._stop_t0_ns) * 1e-9 >= self._stop.duration
+
+    @property
     def tracking(self) -> bool:
         """Whether a path is being tracked and not complete (the tracking error bound applies)."""
         return self._trajectory is not None and not self._complete
@@ -320,57 +389,39 @@ class PathTracker:
 
     def build(self, poses: np.ndarray, stamps: np.ndarray, pose: np.ndarray, velocity: np.ndarray | None = None,
               now_ns: int | None = None) -> tuple[Trajectory, list[Event]]:
-        """Build the trajectory of a path for a vehicle at ``pose`` (prepended if away from the start).
+        """Build the trajectory of a path for a vehicle at ``pose`` (:func:`build_trajectory`; any thread).
 
-        Reads only the configuration, so a worker thread may call it.
-        ``velocity`` (3,): the vehicle's inertial velocity (a preemption at speed
-        starts the reference with it); ``now_ns`` [ns]: the time the path is
-        taken (absolute stamps are due relative to it; the trajectory starts
-        there). Without it (the worker thread) the last tick's time resolves
-        absolute stamps and the trajectory starts when installed.
-
-        Raises
-        ------
-        TrajectoryError
-            If the poses or stamps cannot make a trajectory, it lasts beyond ``max_path_duration``,
-            or it exceeds the limits with ``infeasible_path`` "reject".
+        Without ``now_ns`` (the worker thread) the last tick's time resolves absolute stamps.
         """
-        cfg = self.config
-        events = []
-        now = (self._last_tick_ns if now_ns is None else now_ns) * 1e-9  # [s]
-        stamps, kind = due_times(stamps, now)
-        first = poses[0]
-        dist = math.hypot(pose[0] - first[0], pose[1] - first[1])
-        dyaw = float(wrap_angle(pose[2] - first[2]))
-        if dist > cfg.start_tolerance or abs(dyaw) > cfg.start_yaw_tolerance:
-            here = np.array((pose[0], pose[1], first[2] + dyaw))
-            lead = max(dist / cfg.nominal_speed, abs(dyaw) / cfg.nominal_yaw_rate)  # [s]
-            poses = np.vstack((here, poses))
-            stamps = np.concatenate(([stamps[0] - lead], stamps))
-            events.append(Event(logging.INFO, f"vehicle {dist:.3f} m, {dyaw:.3f} rad from the path's start: "
-                                              "prepending the current pose"))
-        planned = plan(
-            poses, stamps, limits=cfg.limits(), kind=kind, infeasible=cfg.infeasible_path,
-            nominal_speed=cfg.nominal_speed, nominal_yaw_rate=cfg.nominal_yaw_rate, corner=cfg.corner,
-            first_due=float(stamps[0]) if kind != "untimed" else 0.0, start_velocity=velocity, start_pose=pose,
-        )
-        events.extend(Event(logging.WARNING, text) for text in planned.warnings)
-        traj = planned.trajectory
-        traj.origin_ns = now_ns
-        if not traj.duration <= cfg.max_path_duration:  # also NaN
-            raise TrajectoryError(f"path duration {traj.duration:.6g} s > max_path_duration "
-                                  f"{cfg.max_path_duration:g} s")
-        return traj, events
+        return build_trajectory(self.config, poses, stamps, pose, velocity=velocity, now_ns=now_ns,
+                                last_tick_ns=self._last_tick_ns)
 
-    def reject(self, why: str) -> Output:
+    def reject(self, why: str, tag: Any = None) -> Output:
         """Reject a path (``why``): status ``rejected: <why>``; the current path, if any, goes on."""
-        out = Output()
+        out = Output(taken=[(tag, why)])
         self._set_status(REJECTED + why, out)
         return out
 
-    def set_path(self, poses: np.ndarray, stamps: np.ndarray) -> None:
+    def set_path(self, poses: np.ndarray, stamps: np.ndarray, tag: Any = None) -> None:
         """Take a new decoded path (N = 0: stop and hold); it is built and started at the next valid tick."""
-        self._pending = (poses, stamps)
+        self._pending = (poses, stamps, tag)
+
+    def release(self, status: str) -> Output:
+        """Hand the vehicle to another source of references: drop the path, stop or hold and what is pending."""
+        out = Output()
+        self._trajectory = self._stop = self._pending = self._restop = None
+        self._complete = False
+        self._base_status = status
+        self._set_status(status, out)
+        return out
+
+    def stop_from(self, now_ns: int, pose: np.ndarray, velocity: np.ndarray, status: str, event: Event) -> Output:
+        """Begin the active stop from the measured ``pose``/``velocity`` whatever is tracked; log ``event``."""
+        out = Output(events=[event])
+        self._pending = self._restop = None
+        self._begin_stop(now_ns, pose, velocity, status, out)
+        out.reference = self._stop.sample(0.0)  # type: ignore[union-attr]
+        return out
 
     def abort(self, why: str, now_ns: int, pose: np.ndarray, velocity: np.ndarray) -> Output:
         """Abort what is tracked or held (``why``): stop from ``pose``/``velocity``, status ``aborted: <why>``.
@@ -382,6 +433,8 @@ class PathTracker:
             return out
         what = "path" if self.tracking or self._restop is not None else "hold"
         why = self._restop or why  # the state was lost first: that is the cause
+        if self.tracking:  # (a lost state reported its path's end already)
+            out.ended = (self._tag, ABORTED + why)
         self._restop = None
         self._begin_stop(now_ns, pose, velocity, ABORTED + why, out)
         rest = self._stop.rest  # type: ignore[union-attr]
@@ -419,9 +472,7 @@ class PathTracker:
             self._restop = None  # a new path preempts the abort of the lost one
             self._start_pending(now_ns, pose, velocity, out)
         elif self._restop is not None:
-            aborted = self.abort(self._restop, now_ns, pose, velocity)
-            out.statuses += aborted.statuses
-            out.events += aborted.events
+            self._merge(self.abort(self._restop, now_ns, pose, velocity), out)
         traj = self._trajectory
         if traj is not None:
             out.t = t = (now_ns - self._t0_ns) * 1e-9
@@ -442,6 +493,8 @@ class PathTracker:
             return out
         out.events.append(Event(logging.WARNING, f"zero torque: {why}", throttle=True))
         if self._trajectory is not None and self._pending is None:
+            if not self._complete:
+                out.ended = (self._tag, ABORTED + STALE_ABORT)
             self._trajectory = None
             self._stop = None
             self._restop = STALE_ABORT  # stop from where the vehicle is when the state comes back
@@ -452,6 +505,12 @@ class PathTracker:
         return out
 
     # -- internals -------------------------------------------------------------------------------
+
+    @staticmethod
+    def _merge(inner: Output, out: Output) -> None:
+        out.statuses += inner.statuses
+        out.events += inner.events
+        out.ended = inner.ended or out.ended
 
     def _set_status(self, status: str, out: Output) -> None:
         if status != self._status:
@@ -469,13 +528,12 @@ class PathTracker:
             self._complete = True
             self._base_status = COMPLETE
             self._set_status(COMPLETE, out)
+            out.ended = (self._tag, COMPLETE)
             out.events.append(Event(logging.INFO, f"path complete (t = {t:.3f} s); holding the last pose"))
             return
         why = self._progress.check(now_ns, pose, ref, should_move=ended)
         if why is not None:
-            aborted = self.abort(why, now_ns, pose, velocity)
-            out.statuses += aborted.statuses
-            out.events += aborted.events
+            self._merge(self.abort(why, now_ns, pose, velocity), out)
 
     def _begin_stop(self, now_ns: int, pose: np.ndarray, velocity: np.ndarray, status: str, out: Output) -> None:
         cfg = self.config
@@ -488,18 +546,20 @@ class PathTracker:
 
     def _accept(self, ready: PreparedPath, now_ns: int, out: Output) -> None:
         if ready.why is not None:
+            out.taken.append((ready.tag, ready.why))
             self._set_status(REJECTED + ready.why, out)
         elif ready.trajectory is None:
-            self._pending = (ready.poses, ready.stamps)  # type: ignore[assignment]
+            self._pending = (ready.poses, ready.stamps, ready.tag)  # type: ignore[assignment]
         else:
             self._pending = None
             self._restop = None
-            self._install(ready.trajectory, now_ns, out)
+            self._install(ready.trajectory, now_ns, out, tag=ready.tag)
 
     def _start_pending(self, now_ns: int, pose: np.ndarray, velocity: np.ndarray, out: Output) -> None:
-        poses, stamps = self._pending  # type: ignore[misc]
+        poses, stamps, tag = self._pending  # type: ignore[misc]
         self._pending = None
         if poses.shape[0] == 0:
+            out.taken.append((tag, None))
             self._begin_stop(now_ns, pose, velocity, IDLE, out)
             stop = self._stop
             if stop.speed > 0.0 or stop.yaw_rate != 0.0:  # type: ignore[union-attr]
@@ -512,12 +572,16 @@ class PathTracker:
             traj, events = self.build(poses, stamps, pose, velocity, now_ns)
         except TrajectoryError as exc:
             out.events.append(Event(logging.ERROR, f"path rejected: {exc}"))
+            out.taken.append((tag, str(exc)))
             self._set_status(REJECTED + str(exc), out)
             return
         out.events.extend(events)
-        self._install(traj, now_ns, out, pose)
+        self._install(traj, now_ns, out, pose, tag)
 
-    def _install(self, traj: Trajectory, now_ns: int, out: Output, pose: np.ndarray | None = None) -> None:
+    def _install(self, traj: Trajectory, now_ns: int, out: Output, pose: np.ndarray | None = None,
+                 tag: Any = None) -> None:
+        out.taken.append((tag, None))
+        self._tag = tag
         self._trajectory = traj
         self._stop = None
         self._t0_ns = now_ns if traj.origin_ns is None else traj.origin_ns
@@ -583,6 +647,11 @@ class PathBuilder:
         except Exception as exc:  # noqa: BLE001 (a bug in the worker must not end the control loop)
             self._log([Event(logging.ERROR, f"path rejected: {type(exc).__name__}: {exc}")])
             return PreparedPath(why=str(exc))
+
+    def drop(self) -> None:
+        """Forget the path being built (a newer input supersedes it): it is never taken."""
+        self._seq += 1
+        self._future = None
 
     def shutdown(self) -> None:
         """Stop the worker without waiting for a build."""
