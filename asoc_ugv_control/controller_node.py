@@ -76,42 +76,68 @@ import functools
 import logging
 import math
 import time
-from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Vector3Stamped
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Twist, TwistStamped, Vector3Stamped
 from nav_msgs.msg import Odometry, Path
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSPolicyKind, QoSProfile, ReliabilityPolicy, qos_policy_name_from_kind
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String, UInt32
 
 from asoc_ugv_sim import interface
-from asoc_ugv_sim.conversions import ns_to_stamp, stamp_to_ns
-from asoc_ugv_sim.model import AsocModel, wrap_angle
+from asoc_ugv_sim.conversions import stamp_to_ns
+from asoc_ugv_sim.model import AsocModel
 from asoc_ugv_sim.node_params import config_help, declare_config, declare_vehicle_params, param, vehicle_help
 from asoc_ugv_sim.node_runtime import run_node
 from asoc_ugv_sim.params import ParameterError
-from asoc_ugv_sim.path_codec import PathConversionError, decode_path
 
+from .controller_io import (
+    ControlStats,
+    PathDeduplicator,
+    PublisherWatch,
+    decode_checked,
+    diagnostics_message,
+    fill_error,
+    fill_reference,
+    incompatible_path_qos,
+    log_events,
+    reference_messages,
+    take_velocity,
+)
 from .controllers import InverseDynamicsController, KinematicController
 from .distribution import DISTRIBUTIONS
-from .path_tracker import Event, Output, PathBuilder, PathTracker, PreparedPath, TrackerConfig, describe_path
+from .follow_path_server import FollowPathServer
+from .goal_tracker import PREEMPTED_BY_VELOCITY
+from .path_tracker import (
+    ABORTED,
+    IDLE,
+    Event,
+    Output,
+    PathBuilder,
+    PathTracker,
+    PreparedPath,
+    TrackerConfig,
+    describe_path,
+)
 from .safety import SafetyConfig, SafetyMonitor, non_finite_output
 from .state_input import JointMap, MeasuredState, NoState, odom_pose, read_state
 from .trajectory import Reference
+from .velocity_command import VelocityCommand, VelocityLimits
 
-__all__ = ["ControllerConfig", "ControllerNode", "main"]
+# PathDeduplicator: imported from here by older code and tests (it lives in controller_io).
+__all__ = ["ControllerConfig", "ControllerNode", "PathDeduplicator", "main"]
 
 CONTROLLER_TYPES = ("inverse_dynamics", "kinematic")
 _PUBLISH_BLOCKED = 0.05  # [s] a torque publish longer than this is reported as blocked in the middleware
 _THROTTLE = 2.0  # [s] between repeats of a warning that would come every tick
+VELOCITY_STATUS = "cmd_vel"  # status while velocity commands drive the vehicle
 
 
 @dataclass(frozen=True)
@@ -179,6 +205,11 @@ class ControllerConfig:
     max_coordinate: float = param(1e5, "reject a path with a coordinate beyond this", unit="m", gt=0.0, hi=1e12)
     max_path_duration: float = param(86_400.0, "reject a path lasting longer than this", unit="s", gt=0.0,
                                      hi=1e9)
+    # Velocity commands (asoc_ugv_control.velocity_command; docs/ros_interface.md).
+    cmd_vel_timeout: float = param(0.5, "a velocity command older than this ends in the active stop", unit="s",
+                                   gt=0.0, hi=3600.0)
+    cmd_vel_stamped: bool = param(True, "~/cmd_vel is geometry_msgs/TwistStamped (false: Twist, as Nav2 Jazzy's "
+                                  "default enable_stamped_cmd_vel: false)")
 
     def __post_init__(self) -> None:
         if not self.odom_frame:
@@ -206,6 +237,11 @@ class ControllerConfig:
             torque_model=model,
         )
 
+    def velocity_limits(self) -> VelocityLimits:
+        """Return the velocity commands' share of the parameters."""
+        return VelocityLimits(max_speed=self.max_speed, max_yaw_rate=self.max_yaw_rate, max_accel=self.max_accel,
+                              max_yaw_accel=self.max_yaw_accel, timeout=self.cmd_vel_timeout, period=self.period)
+
     def safety_config(self) -> SafetyConfig:
         """Return the safety monitor's share of the parameters."""
         return SafetyConfig(max_tick_gap=self.max_tick_gap, pose_jump_margin=self.pose_jump_margin,
@@ -213,7 +249,17 @@ class ControllerConfig:
 
 
 def make_law(model: AsocModel, cfg: ControllerConfig) -> InverseDynamicsController | KinematicController:
-    """Build the control law the parameters ask for, on ``model``."""
+    """Build the control law the parameters ask for, on ``model``, its compiled kernels loaded."""
+    law = _law_of(model, cfg)
+    # Load the compiled model kernels now (numba: up to seconds on first use), not at the first
+    # control step of a path, which would stall the loop.
+    pose, velocity, alpha, _ = model.split(model.initial_state())
+    law.compute(pose, velocity, alpha, np.zeros(2 * model.n), Reference(np.zeros(3), np.zeros(3), np.zeros(3)))
+    law.reset()
+    return law
+
+
+def _law_of(model: AsocModel, cfg: ControllerConfig) -> InverseDynamicsController | KinematicController:
     if cfg.controller_type == "inverse_dynamics":
         return InverseDynamicsController(
             model, kp=cfg.kp, kd=cfg.kd, torque_limit=cfg.torque_limit,
@@ -226,113 +272,6 @@ def make_law(model: AsocModel, cfg: ControllerConfig) -> InverseDynamicsControll
     )
 
 
-@dataclass
-class _Stats:
-    """Counters of /diagnostics; the timing ones cover one diagnostics period."""
-
-    ticks: int = 0
-    stale_ticks: int = 0
-    law_errors: int = 0
-    compute_time: float = 0.0  # [s] summed over the period
-    compute_max: float = 0.0  # [s]
-    compute_count: int = 0
-    publish_max: float = 0.0  # [s]
-
-    def computed(self, dt: float) -> None:
-        """Count one law evaluation of ``dt`` [s]."""
-        self.compute_time += dt
-        self.compute_count += 1
-        self.compute_max = max(self.compute_max, dt)
-
-    def values(self) -> dict[str, float | int]:
-        """Return the counters as /diagnostics reports them (times in ms), and start a new period."""
-        count = max(1, self.compute_count)
-        out = {
-            "ticks": self.ticks,
-            "stale_ticks": self.stale_ticks,
-            "compute_time_mean_ms": 1e3 * self.compute_time / count,
-            "compute_time_max_ms": 1e3 * self.compute_max,
-            "command_publish_time_max_ms": 1e3 * self.publish_max,
-            "law_errors": self.law_errors,
-        }
-        self.compute_time = self.compute_max = self.publish_max = 0.0
-        self.compute_count = 0
-        return out
-
-
-def fill_reference(msg: Odometry, now_ns: int, ref: Reference) -> None:
-    """Write ``ref`` into a /controller/reference message (twist in ``base_link_desired``)."""
-    pd, vd = ref.position, ref.velocity
-    ns_to_stamp(now_ns, msg.header.stamp)
-    msg.pose.pose.position.x = float(pd[0])
-    msg.pose.pose.position.y = float(pd[1])
-    half = 0.5 * float(pd[2])
-    msg.pose.pose.orientation.z = math.sin(half)
-    msg.pose.pose.orientation.w = math.cos(half)
-    c, s = math.cos(pd[2]), math.sin(pd[2])  # desired velocity in base_link_desired
-    msg.twist.twist.linear.x = float(c * vd[0] + s * vd[1])
-    msg.twist.twist.linear.y = float(-s * vd[0] + c * vd[1])
-    msg.twist.twist.angular.z = float(vd[2])
-
-
-def fill_error(msg: Vector3Stamped, now_ns: int, pose: np.ndarray, ref: Reference) -> None:
-    """Write the tracking error ``X - X_d`` (heading wrapped) into a /controller/tracking_error message."""
-    pd = ref.position
-    ns_to_stamp(now_ns, msg.header.stamp)
-    msg.vector.x = float(pose[0] - pd[0])
-    msg.vector.y = float(pose[1] - pd[1])
-    msg.vector.z = float(wrap_angle(pose[2] - pd[2]))
-
-
-class PathDeduplicator:
-    """Take each /path message once although two subscriptions (latched, volatile) may both deliver it.
-
-    A transient-local publisher matches both subscriptions, so each of its messages
-    comes twice, once through each. A message is known by its bytes (length and
-    hash: rclpy's MessageInfo, with the publisher's sequence number, is not passed
-    to raw subscriptions under the events executor); it is a copy when the *other*
-    subscription took the same bytes and that one has not been paired yet. A path
-    re-sent with the same bytes is thus still taken once per sending.
-    """
-
-    def __init__(self, keep: int = 16) -> None:
-        self._unpaired: tuple[deque[tuple[int, int]], deque[tuple[int, int]]] = (deque(maxlen=keep),
-                                                                                 deque(maxlen=keep))
-
-    def first(self, source: int, data: bytes) -> bool:
-        """Whether ``data`` that came through subscription ``source`` (0 or 1) is new (not a copy)."""
-        key = (len(data), hash(data))
-        other = self._unpaired[1 - source]
-        if key in other:
-            other.remove(key)
-            return False
-        self._unpaired[source].append(key)
-        return True
-
-
-class PublisherWatch:
-    """Says once, naming the nodes, when a topic the controller reads has more than one publisher."""
-
-    def __init__(self, node: Node, topics: tuple[str, ...]) -> None:
-        self._node = node
-        self._names = {topic: node.resolve_topic_name(topic) for topic in topics}
-        self._warned: dict[str, tuple[str, ...]] = {}
-
-    def check(self) -> list[str]:
-        """Return the warnings of this check (a set of publishers is named once, until it changes)."""
-        out = []
-        for topic, name in self._names.items():
-            infos = self._node.get_publishers_info_by_topic(name)
-            nodes = tuple(sorted(f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos))
-            if len(nodes) <= 1:
-                self._warned.pop(topic, None)
-            elif self._warned.get(topic) != nodes:
-                self._warned[topic] = nodes
-                out.append(f"{len(nodes)} publishers on {name}: {', '.join(nodes)}; "
-                           "the controller takes whichever message came last")
-        return out
-
-
 class ControllerNode(Node):
     """The controller; see the module docstring. ``Node`` kwargs (e.g. ``context``) pass through."""
 
@@ -343,12 +282,6 @@ class ControllerNode(Node):
         self.model = AsocModel(self.vehicle, cfg.model)
         self.n = n = self.model.n
         self.controller = make_law(self.model, cfg)
-        # Load the compiled model kernels now (numba: up to seconds on first use), not at the first
-        # control step of a path, which would stall the loop.
-        pose, velocity, alpha, _ = self.model.split(self.model.initial_state())
-        at_rest = Reference(np.zeros(3), np.zeros(3), np.zeros(3))
-        self.controller.compute(pose, velocity, alpha, np.zeros(2 * n), at_rest)
-        self.controller.reset()
         # The tracker's own model: paths may be built (torque check) on the worker thread.
         self.tracker = PathTracker(cfg.tracker_config(AsocModel(self.vehicle, cfg.model)))
         self.monitor = SafetyMonitor(cfg.safety_config())
@@ -360,9 +293,12 @@ class ControllerNode(Node):
         self._joint_map = JointMap(n)
         self._paths = 0  # paths accepted in lock-step (timer mode: the builder counts)
         self._last_answered_ns = -1
+        self._log = functools.partial(log_events, self.get_logger(), throttle=_THROTTLE)  # (any thread)
         # timer mode: paths are decoded and built in a worker thread (see the module docstring)
         self._builder = None if cfg.lockstep else PathBuilder(self.tracker, lambda: odom_pose(self._odom), self._log)
-        self._stats = _Stats()
+        self._stats = ControlStats()
+        self.velocity = VelocityCommand(cfg.velocity_limits())
+        self._now_ns = 0  # [ns] the last control time
 
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         # Publishers keep history_depth samples so that a slow reader (a recorder on a loaded
@@ -378,14 +314,11 @@ class ControllerNode(Node):
         self._pub_diag = self.create_publisher(DiagnosticArray, interface.DIAGNOSTICS, out)
         self._subscribe(qos, latched)
         self._watch = PublisherWatch(self, (interface.ODOM, interface.JOINT_STATES, interface.PATH))
+        self.action = FollowPathServer(self, self._on_path, self._stop_for)
 
         self._cmd_msg = Float64MultiArray()
         self._zero = np.zeros(2 * n)
-        self._ref_msg = Odometry()
-        self._ref_msg.header.frame_id = cfg.odom_frame
-        self._ref_msg.child_frame_id = interface.REFERENCE_FRAME
-        self._err_msg = Vector3Stamped()
-        self._err_msg.header.frame_id = cfg.odom_frame
+        self._ref_msg, self._err_msg = reference_messages(cfg.odom_frame)
 
         if not cfg.lockstep:
             self.create_timer(cfg.period, self._on_timer)  # node clock: sim time with use_sim_time
@@ -416,71 +349,76 @@ class ControllerNode(Node):
         self.create_subscription(Odometry, interface.ODOM, self._on_odom, qos)
         self.create_subscription(JointState, interface.JOINT_STATES, self._on_joints, qos)
         self.create_subscription(UInt32, interface.RESETS, self._on_resets, latched)
+        self.create_subscription(TwistStamped if self.config.cmd_vel_stamped else Twist, interface.CMD_VEL,
+                                 self._on_cmd_vel, qos)
 
     def _on_odom(self, msg: Odometry) -> None:
         self._odom = msg
-        if self.config.lockstep:
-            self._answer_lockstep()
+        self._answer_lockstep()  # (lock-step only)
 
     def _on_joints(self, msg: JointState) -> None:
         error = self._joint_map.match(msg.name)
         if error is not None:
             self.get_logger().error(error)
         self._joints = msg
-        if self.config.lockstep:
-            self._answer_lockstep()
+        self._answer_lockstep()
 
     def _on_resets(self, msg: UInt32) -> None:
         self._resets = int(msg.data)
 
     def _on_incompatible(self, latched: bool, event: Any) -> None:
-        kind = event.last_policy_kind
-        if latched and kind == QoSPolicyKind.DURABILITY:  # a volatile publisher: the volatile subscription has it
-            return
-        self.get_logger().error(f"a /path publisher offers an incompatible {qos_policy_name_from_kind(kind)} "
-                                "policy: its paths do not arrive (publish reliable)")
+        text = incompatible_path_qos(latched, event.last_policy_kind)
+        if text is not None:
+            self.get_logger().error(text)
 
     def _on_path_from(self, source: int, data: bytes) -> None:
         if self._dedup.first(source, data):
             self._on_path(data)
 
-    def _on_path(self, data: bytes) -> None:
+    def _on_path(self, data: bytes, tag: Any = None) -> None:
+        """A raw path from /path or an action goal (``tag``: its key)."""
         if self._builder is not None:  # timer mode: decode and build in the worker
-            self._builder.submit(functools.partial(self._decode, data))
+            self._builder.submit(functools.partial(self._decode, data, tag))
             return
-        prepared = self._decode(data)  # lock-step: decode now, build at the next tick
+        prepared = self._decode(data, tag)  # lock-step: decode now, build at the next tick
         if prepared.why is not None:
-            self._apply(self.tracker.reject(prepared.why))
+            self._apply(self.tracker.reject(prepared.why, tag))
             return
-        self.tracker.set_path(prepared.poses, prepared.stamps)  # type: ignore[arg-type]
+        self.tracker.set_path(prepared.poses, prepared.stamps, tag)  # type: ignore[arg-type]
         self._paths += 1
         self._answer_lockstep()
 
-    def _decode(self, data: bytes) -> PreparedPath:
+    def _stop_for(self, tag: Any) -> None:
+        """The active stop at the next tick (a cancel, a failed goal): it supersedes a path being built."""
+        if self._builder is not None:
+            self._builder.drop()
+        self.tracker.set_path(np.zeros((0, 3)), np.zeros(0), tag)
+        self._answer_lockstep()
+
+    def _on_cmd_vel(self, msg: TwistStamped | Twist) -> None:
+        now_ns = stamp_to_ns(self._odom.header.stamp) if self.config.lockstep and self._odom is not None \
+            else self.get_clock().now().nanoseconds  # receipt, on the control clock
+        started = not self.velocity.active
+        log = self.get_logger()
+        for text in take_velocity(self.velocity, msg, now_ns):
+            log.warning(text, throttle_duration_sec=_THROTTLE)
+        if started and self.velocity.active:  # a velocity command preempts a path, a goal and a path being built
+            if self._builder is not None:
+                self._builder.drop()
+            self.action.preempt(PREEMPTED_BY_VELOCITY)
+            self._apply(self.tracker.release(VELOCITY_STATUS))
+            log.info(f"velocity commands on {interface.CMD_VEL} (timeout {self.config.cmd_vel_timeout:g} s)")
+        self._answer_lockstep()
+
+    def _decode(self, data: bytes, tag: Any = None) -> PreparedPath:
         """Decode and check a raw Path (any thread); a rejection is logged here, its status set later."""
-        frame = self.config.odom_frame
-        why = None
-        try:
-            path = decode_path(data, Path)
-        except PathConversionError as exc:
-            why = str(exc)
-        except Exception as exc:  # noqa: BLE001 - a malformed (latched) message must not end the node
-            why = f"path message does not decode: {type(exc).__name__}: {exc}"
-        else:
-            if path.frame_id != frame:
-                why = f"path frame {path.frame_id!r} is not the odometry frame {frame!r}"
-            else:
-                wrong = path.first_pose_frame_not_in(("", frame))
-                if wrong is not None:
-                    why = f"pose {wrong[0]}: frame {wrong[1]!r} is not the odometry frame {frame!r}"
-                else:
-                    why = self.tracker.check(path.poses, path.stamps)
+        path, why = decode_checked(data, self.config.odom_frame, self.tracker.check)
         if why is not None:
             self.get_logger().error(f"path rejected: {why}")
-            return PreparedPath(why=why)
+            return PreparedPath(why=why, tag=tag)
         self._pub_plan.publish(data)  # raw: the path as received, on the latched ~/plan
-        self._log(describe_path(path.poses, path.stamps, self.config.nominal_speed))
-        return PreparedPath(poses=path.poses, stamps=path.stamps)
+        self._log(describe_path(path.poses, path.stamps, self.config.nominal_speed))  # type: ignore[union-attr]
+        return PreparedPath(poses=path.poses, stamps=path.stamps, tag=tag)  # type: ignore[union-attr]
 
     # -- control -------------------------------------------------------------------------------
 
@@ -489,7 +427,8 @@ class ControllerNode(Node):
 
     def _answer_lockstep(self) -> None:
         """One command per simulator state: both inputs carry the same, new stamp."""
-        if self._odom is None or self._joints is None or not (self.tracker.active or self._building()):
+        if not (self.config.lockstep and self._odom is not None and self._joints is not None
+                and (self.tracker.active or self._building() or self.velocity.active)):
             return
         stamp = stamp_to_ns(self._odom.header.stamp)
         if stamp != stamp_to_ns(self._joints.header.stamp) or stamp <= self._last_answered_ns:
@@ -503,6 +442,7 @@ class ControllerNode(Node):
     def _control(self, now_ns: int) -> None:
         """One control step at time ``now_ns``: read the state, ask the tracker, run the law, publish."""
         self._stats.ticks += 1
+        self._now_ns = now_ns
         timeout = None if self.config.lockstep else self.config.odom_timeout
         state = read_state(self._odom, self._joints, self._joint_map, now_ns, timeout)
         if isinstance(state, NoState):
@@ -511,6 +451,9 @@ class ControllerNode(Node):
             if state.malformed:  # as before: zero torque and a warning, the status stays
                 self.get_logger().warning(state.why, throttle_duration_sec=_THROTTLE)
             else:
+                if self.velocity.active:  # its reference would run on: stop when the state comes back
+                    self.velocity.end()
+                    self._stop_for(None)
                 self._apply(self.tracker.no_state(state.why, building=self._building()))
             self._publish_torque(self._zero)
             return
@@ -518,28 +461,30 @@ class ControllerNode(Node):
         why = self.monitor.observe(now_ns, stamp_to_ns(self._odom.header.stamp), state.pose, speed,  # type: ignore[union-attr]
                                    self._resets)
         if why is not None:
-            self._apply(self.tracker.abort(why, now_ns, state.pose, state.velocity))
+            self._abort(why, state)
         ready = self._builder.take() if self._builder is not None else None
         step = self.tracker.update(now_ns, state.pose, ready, velocity=state.velocity)
         self._apply(step)
         if step.started:
             self.controller.reset()
-        ref = step.reference
-        why = self.monitor.tracking_error(state.pose, ref) if ref is not None and self.tracker.tracking else None
+        ref = self._velocity_reference(state) if self.velocity.active and not step.taken else step.reference
+        if self.velocity.active and step.taken:  # a path (or a stop) took over from the velocity commands
+            self.velocity.end()
+        tracking = self.tracker.tracking or self.velocity.active
+        why = self.monitor.tracking_error(state.pose, ref) if ref is not None and tracking else None
         if why is not None:
-            step = self.tracker.abort(why, now_ns, state.pose, state.velocity)
-            self._apply(step)
-            ref = step.reference
+            ref = self._abort(why, state).reference
         if ref is None:
             self._publish_torque(self._zero)
             return
         tau = self._law(state, ref)
         why = non_finite_output(tau, ref)
         if why is not None:  # zero torque now, the active stop from the next tick
-            self._apply(self.tracker.abort(why, now_ns, state.pose, state.velocity))
+            self._abort(why, state)
             self._publish_torque(self._zero)
             return
         self._publish_torque(tau)
+        self.action.feedback(now_ns, state.pose, speed)
         # Stamped with the state's time, not the tick's: the reference is what the state of that
         # stamp was compared with (in wall mode the latest /odom is up to one publish period older
         # than the tick), so /controller/reference pairs with /odom as the error does. Lock-step: equal.
@@ -548,6 +493,27 @@ class ControllerNode(Node):
         self._pub_ref.publish(self._ref_msg)
         fill_error(self._err_msg, state_ns, state.pose, ref)
         self._pub_err.publish(self._err_msg)
+
+    def _velocity_reference(self, state: MeasuredState) -> Reference | None:
+        """The reference of the velocity commands; the active stop once the last one is too old."""
+        ref = self.velocity.update(self._now_ns, state.pose, state.velocity)
+        if ref is not None:
+            return ref
+        text = f"velocity command older than cmd_vel_timeout {self.config.cmd_vel_timeout:g} s: stopping"
+        out = self.tracker.stop_from(self._now_ns, state.pose, state.velocity, IDLE, Event(logging.INFO, text))
+        self._apply(out)
+        return out.reference
+
+    def _abort(self, why: str, state: MeasuredState) -> Output:
+        """Abort what is tracked (a path, a hold or the velocity commands) into the active stop."""
+        if self.velocity.active:
+            self.velocity.end()
+            event = Event(logging.ERROR, f"velocity commands aborted: {why}; stopping")
+            out = self.tracker.stop_from(self._now_ns, state.pose, state.velocity, ABORTED + why, event)
+        else:
+            out = self.tracker.abort(why, self._now_ns, state.pose, state.velocity)
+        self._apply(out)
+        return out
 
     def _law(self, state: MeasuredState, ref: Reference) -> np.ndarray:
         """Run the control law (timed for /diagnostics); zero torque if it refuses the inputs."""
@@ -563,24 +529,12 @@ class ControllerNode(Node):
 
     # -- outputs -------------------------------------------------------------------------------
 
-    def _log(self, events: list[Event]) -> None:
-        """Emit the tracker's log lines (any thread); one call site per severity, as rclpy requires."""
-        log = self.get_logger()
-        for ev in events:
-            if ev.throttle:  # the per-tick warning "zero torque: <why>"
-                log.warning(ev.text, throttle_duration_sec=_THROTTLE)
-            elif ev.level >= logging.ERROR:
-                log.error(ev.text)
-            elif ev.level >= logging.WARNING:
-                log.warning(ev.text)
-            else:
-                log.info(ev.text)
-
     def _apply(self, out: Output) -> None:
-        """Log what the tracker said and publish its status changes, in order."""
+        """Log what the tracker said, publish its status changes in order, end the goals it decided."""
         self._log(out.events)
         for status in out.statuses:
             self._pub_status.publish(String(data=status))
+        self.action.observe(out, self.tracker.stopped(self._now_ns))
 
     def _publish_torque(self, tau: np.ndarray) -> None:
         self._cmd_msg.data = array.array("d", np.ascontiguousarray(tau, dtype=np.float64).tobytes())
@@ -604,24 +558,15 @@ class ControllerNode(Node):
         stats = self._stats.values()
         values = {"status": current, "controller_type": self.config.controller_type, "ticks": stats.pop("ticks"),
                   "stale_ticks": stats.pop("stale_ticks"), "saturation_count": self.controller.saturation_count,
-                  **stats, "paths": paths}
-        status = DiagnosticStatus()
-        status.name = f"{self.get_name()}: control"
-        status.hardware_id = "asoc_ugv_control"
-        bad = current == "stale_odometry" or current.startswith(("rejected", "aborted"))
-        status.level = DiagnosticStatus.WARN if bad else DiagnosticStatus.OK
-        status.message = current
-        status.values = [KeyValue(key=k, value=f"{v:.6g}" if isinstance(v, float) else str(v))
-                         for k, v in values.items()]
-        msg = DiagnosticArray()
-        msg.header.stamp = self.get_clock().now().to_msg()
-        msg.status = [status]
-        self._pub_diag.publish(msg)
+                  **stats, "paths": paths}  # (in this order)
+        self._pub_diag.publish(diagnostics_message(f"{self.get_name()}: control", current, values,
+                                                   self.get_clock().now().to_msg()))
 
     def on_exit(self) -> None:
         """Last words: zero torque (waits up to 0.5 s for it to be acknowledged)."""
         if self._builder is not None:
             self._builder.shutdown()
+        self.action.shutdown()
         self._publish_torque(self._zero)
         self._pub_cmd.wait_for_all_acked(Duration(seconds=0.5))
         print("[controller] zero torque sent on shutdown", flush=True)

@@ -1,4 +1,4 @@
-"""Names of the ROS interface, in one place: topics, services, joints and frames.
+"""Names of the ROS interface, in one place: topics, services, actions, joints and frames.
 
 Nodes, tools, the analysis and the tests import these instead of spelling the
 names again. Topic names are relative (``odom``) where the nodes create them,
@@ -12,10 +12,14 @@ __all__ = [
     "BASE_FRAME",
     "CHASSIS_FRAME",
     "CLOCK_TOPIC",
+    "CMD_VEL",
+    "CMD_VEL_TOPIC",
     "COMMAND",
     "COMMAND_TOPIC",
     "DIAGNOSTICS",
     "DIAGNOSTICS_TOPIC",
+    "FOLLOW_PATH",
+    "FOLLOW_PATH_ACTION",
     "JOINT_STATES",
     "JOINT_STATES_TOPIC",
     "ODOM",
@@ -56,6 +60,8 @@ PLAN = "~/plan"  # nav_msgs/Path, the controller's accepted path (like Nav2's pl
 DIAGNOSTICS = "diagnostics"  # diagnostic_msgs/DiagnosticArray
 RESETS = "simulator/resets"  # std_msgs/UInt32, latched: the simulator's private ~/resets, as the controller names it
 ROBOT_DESCRIPTION = "robot_description"  # std_msgs/String, the URDF, transient local (as robot_state_publisher)
+FOLLOW_PATH = "follow_path"  # nav2_msgs/action/FollowPath, the controller's action server (Nav2's controller server)
+CMD_VEL = "~/cmd_vel"  # geometry_msgs/TwistStamped (or Twist: cmd_vel_stamped false), body velocity commands
 
 # Absolute names of a vehicle at the root (what a bag of the main job holds).
 ODOM_TOPIC = "/" + ODOM
@@ -72,6 +78,8 @@ STATUS_TOPIC = "/controller/status"  # ~/status
 PLAN_TOPIC = "/controller/plan"  # ~/plan
 RESET_TOPIC = "/simulator/reset"  # the simulator's private ~/reset service
 RESETS_TOPIC = "/" + RESETS  # the simulator's ~/resets: resets since its start
+FOLLOW_PATH_ACTION = "/" + FOLLOW_PATH  # the controller's action at the root
+CMD_VEL_TOPIC = "/controller/cmd_vel"  # the controller's private ~/cmd_vel
 # tf2_msgs/TFMessage, always absolute (as tf2_ros): the vehicles of a fleet share them, told apart by frame prefixes.
 TF_TOPIC = "/tf"
 TF_STATIC_TOPIC = "/tf_static"  # transient local
