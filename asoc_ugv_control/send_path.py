@@ -24,8 +24,16 @@ the path. ``--wait-for controller,recorder`` makes sure the goal is in the bag t
 (the demo does so; the controller also republishes the path it accepted on the
 latched ``/controller/plan``).
 
+Action: with ``--action`` the path goes as a nav2_msgs/action/FollowPath goal to
+the controller's ``follow_path`` server (``--action-name``) instead: the tool waits
+up to ``--wait`` seconds for the server, sends the goal, prints its feedback
+(distance to goal, speed; at most once a second) and waits for the result; on
+Ctrl-C it tries to cancel the goal (the controller then stops the vehicle).
+
 Exit codes: 0 sent (and acknowledged by every subscriber); 1 no subscriber or
-not acknowledged in time; 2 bad options or file.
+not acknowledged in time; 2 bad options or file. With ``--action``: 0 the goal
+succeeded; its ``error_code`` (100-107, nav2_msgs FollowPath) if it failed with
+one; 1 no server, the goal refused, canceled or aborted without a code.
 """
 
 from __future__ import annotations
@@ -162,6 +170,10 @@ def _parser() -> argparse.ArgumentParser:
                         "(default: controller; '' for any subscriber)")
     p.add_argument("--linger", type=float, default=2.0,
                    help="after publishing, wait this long at most for acknowledgement [s] (default 2)")
+    p.add_argument("--action", action="store_true",
+                   help="send a nav2_msgs/action/FollowPath goal instead, print its feedback, exit with its result")
+    p.add_argument("--action-name", default=interface.FOLLOW_PATH,
+                   help=f"--action: the action server (default: {interface.FOLLOW_PATH})")
     return p
 
 
@@ -209,7 +221,64 @@ def main(args: list[str] | None = None) -> int:
     except (ShapeError, PathFileError) as exc:
         print(f"send_path: {exc}", file=sys.stderr)
         return 2
+    if opts.action:
+        return _send_goal(opts, poses, stamps, [argv[0], *ros_args])
     return _send(opts, poses, stamps, [argv[0], *ros_args])
+
+
+def _send_goal(opts: argparse.Namespace, poses: np.ndarray, stamps: np.ndarray | None, ros_argv: list[str]) -> int:
+    """Send the path as a FollowPath goal and wait for its result (the exit code, see the module docstring)."""
+    import rclpy  # noqa: PLC0415 (lazy: rclpy is slow to import, --help stays fast)
+    from action_msgs.msg import GoalStatus  # noqa: PLC0415 (lazy: rclpy is slow to import, --help stays fast)
+    from geometry_msgs.msg import PoseStamped  # noqa: PLC0415 (lazy: rclpy is slow to import, --help stays fast)
+    from nav2_msgs.action import FollowPath  # noqa: PLC0415 (lazy: rclpy is slow to import, --help stays fast)
+    from nav_msgs.msg import Path  # noqa: PLC0415 (lazy: rclpy is slow to import, --help stays fast)
+    from rclpy.action import ActionClient  # noqa: PLC0415 (lazy: rclpy is slow to import, --help stays fast)
+
+    rclpy.init(args=ros_argv)
+    node = rclpy.create_node("send_path")
+    client = ActionClient(node, FollowPath, opts.action_name)
+    handle = None
+    last_print = [0.0]
+
+    def on_feedback(msg: object) -> None:
+        fb = msg.feedback  # type: ignore[attr-defined]
+        if time.monotonic() - last_print[0] >= 1.0:
+            last_print[0] = time.monotonic()
+            print(f"send_path: distance to goal {fb.distance_to_goal:.2f} m, speed {fb.speed:.2f} m/s", flush=True)
+
+    try:
+        if not client.wait_for_server(timeout_sec=max(opts.wait, 0.1)):
+            print(f"send_path: no {opts.action_name} action server after {opts.wait:g} s", file=sys.stderr)
+            return 1
+        goal = FollowPath.Goal()
+        goal.path = poses_to_path(poses, stamps, opts.frame, node.get_clock().now().nanoseconds, Path, PoseStamped)
+        sent = client.send_goal_async(goal, feedback_callback=on_feedback)
+        rclpy.spin_until_future_complete(node, sent)
+        handle = sent.result()
+        if handle is None or not handle.accepted:
+            print("send_path: goal refused", file=sys.stderr)
+            return 1
+        print(f"send_path: goal of {len(goal.path.poses)} poses accepted by {opts.action_name}", flush=True)
+        done = handle.get_result_async()
+        rclpy.spin_until_future_complete(node, done)
+        res = done.result()
+        code = int(res.result.error_code)  # type: ignore[union-attr]
+        state = {GoalStatus.STATUS_SUCCEEDED: "succeeded", GoalStatus.STATUS_CANCELED: "canceled",
+                 GoalStatus.STATUS_ABORTED: "aborted"}.get(res.status, f"status {res.status}")  # type: ignore[union-attr]
+        print(f"send_path: goal {state}, error_code {code}"
+              + (f": {res.result.error_msg}" if res.result.error_msg else ""), flush=True)  # type: ignore[union-attr]
+        if res.status == GoalStatus.STATUS_SUCCEEDED:  # type: ignore[union-attr]
+            return 0
+        return code if code else 1
+    except KeyboardInterrupt:
+        if handle is not None and handle.accepted:
+            rclpy.spin_until_future_complete(node, handle.cancel_goal_async(), timeout_sec=2.0)
+        return 1
+    finally:
+        client.destroy()
+        node.destroy_node()
+        rclpy.try_shutdown()
 
 
 def _send(opts: argparse.Namespace, poses: np.ndarray, stamps: np.ndarray | None, ros_argv: list[str]) -> int:
