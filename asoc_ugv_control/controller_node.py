@@ -47,6 +47,20 @@ Paths
     ``/path`` is taken from transient-local and volatile publishers alike (two
     subscriptions, copies paired by :class:`PathDeduplicator`).
 
+Action and velocity commands
+    The node serves Nav2's ``follow_path`` action (nav2_msgs/action/FollowPath;
+    :class:`~asoc_ugv_control.follow_path_server.FollowPathServer` over the
+    ROS-free :class:`~asoc_ugv_control.goal_tracker.GoalTracker`): a goal's path
+    goes through the ``/path`` pipeline tagged with the goal, which ends from the
+    control tick (success on ``complete``, aborted with a code on a rejection or an
+    abort, canceled after the active stop; a new goal, a ``/path`` that starts or a
+    velocity command preempts it). ``~/cmd_vel`` (TwistStamped, or Twist with
+    ``cmd_vel_stamped:=false``) drives the body velocity through
+    :class:`~asoc_ugv_control.velocity_command.VelocityCommand` (status
+    ``cmd_vel``) until a path starts or the command is older than
+    ``cmd_vel_timeout`` (then the active stop). docs/ros_interface.md, Action and
+    Velocity commands.
+
 Safety
     Odometry or joint states older than ``odom_timeout`` (or none yet, or with a
     non-finite value: the warning names the field or joint) mean zero torque, a
@@ -575,7 +589,7 @@ class ControllerNode(Node):
 USAGE = f"""
 usage: controller [--help] [--ros-args --params-file config/asoc_ugv.yaml -p name:=value ...]
 
-Path-tracking controller node: /path, /odom, /joint_states in; wheel torques on
+Path-tracking controller node: /path, the follow_path action, ~/cmd_vel, /odom, /joint_states in; wheel torques on
 /wheel_torque_controller/commands, /controller/reference, /controller/tracking_error,
 /controller/status, /diagnostics out. See docs/ros_interface.md.
 
