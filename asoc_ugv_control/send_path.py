@@ -57,6 +57,8 @@ from .shapes import SHAPES, ShapeError, make_path
 __all__ = ["PathFileError", "load_poses", "main", "timed_stamps"]
 
 _STAMPED_COLUMNS = 4  # x, y, yaw, t: a file pose with its time stamp
+# action_msgs/GoalStatus terminal states (rclpy's own dependency; named here, not imported)
+_GOAL_STATES = {4: "succeeded", 5: "canceled", 6: "aborted"}
 
 
 class PathFileError(ValueError):
@@ -229,7 +231,6 @@ def main(args: list[str] | None = None) -> int:
 def _send_goal(opts: argparse.Namespace, poses: np.ndarray, stamps: np.ndarray | None, ros_argv: list[str]) -> int:
     """Send the path as a FollowPath goal and wait for its result (the exit code, see the module docstring)."""
     import rclpy  # noqa: PLC0415 (lazy: rclpy is slow to import, --help stays fast)
-    from action_msgs.msg import GoalStatus  # noqa: PLC0415 (lazy: rclpy is slow to import, --help stays fast)
     from geometry_msgs.msg import PoseStamped  # noqa: PLC0415 (lazy: rclpy is slow to import, --help stays fast)
     from nav2_msgs.action import FollowPath  # noqa: PLC0415 (lazy: rclpy is slow to import, --help stays fast)
     from nav_msgs.msg import Path  # noqa: PLC0415 (lazy: rclpy is slow to import, --help stays fast)
@@ -264,11 +265,10 @@ def _send_goal(opts: argparse.Namespace, poses: np.ndarray, stamps: np.ndarray |
         rclpy.spin_until_future_complete(node, done)
         res = done.result()
         code = int(res.result.error_code)  # type: ignore[union-attr]
-        state = {GoalStatus.STATUS_SUCCEEDED: "succeeded", GoalStatus.STATUS_CANCELED: "canceled",
-                 GoalStatus.STATUS_ABORTED: "aborted"}.get(res.status, f"status {res.status}")  # type: ignore[union-attr]
+        state = _GOAL_STATES.get(res.status, f"status {res.status}")  # type: ignore[union-attr]
         print(f"send_path: goal {state}, error_code {code}"
               + (f": {res.result.error_msg}" if res.result.error_msg else ""), flush=True)  # type: ignore[union-attr]
-        if res.status == GoalStatus.STATUS_SUCCEEDED:  # type: ignore[union-attr]
+        if state == "succeeded":
             return 0
         return code if code else 1
     except KeyboardInterrupt:
