@@ -61,42 +61,38 @@ every diagnostics period).
 
 from __future__ import annotations
 
-import array
+import functools
 import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from nav_msgs.msg import Odometry
 from rclpy.clock import Clock as RosClock
 from rclpy.clock import ClockType
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, UInt32
 from std_srvs.srv import Trigger
 
 from . import interface
-from .command_gate import CommandGate, CommandTimeout
+from .command_gate import CommandGate
 from .conversions import ns_to_stamp
-from .model import AsocModel, wrap_angle
+from .fleet import Fleet, MotorSettings, VehicleSlot, fleet_poses, vehicle_namespaces
+from .model import AsocModel
 from .node_params import config_help, declare_config, declare_vehicle_params, param, vehicle_help
 from .node_runtime import run_node
+from .pacing import Pacer
 from .params import ParameterError
-from .tf_output import TfOutput
-from .wheel_odometry import WheelOdometry
+from .vehicle_output import VehicleOutput, clock_template, vehicle_topic
 
 __all__ = ["SimulatorConfig", "SimulatorNode", "main"]
 
 TIME_MODES = ("wall", "sim", "lockstep")
 TF_ODOMETRY = ("ground_truth", "wheel")
 _RTF_WARN = 0.95  # wall/sim: /diagnostics warns below this real-time factor
-_RESETS = "~/" + interface.RESETS.rpartition("/")[2]  # private ~/resets: the controller's simulator/resets
-_LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 @dataclass(frozen=True)
@@ -148,7 +144,22 @@ class SimulatorConfig:
     tf_odometry: str = param("ground_truth", "pose of odom -> base_link on /tf: ground_truth (as /odom) or wheel "
                              "(as /wheel_odom)", choices=TF_ODOMETRY)
     tf_frame_prefix: str = param("", "put before every frame of /tf, /tf_static, robot_description, /odom and "
-                                 "/wheel_odom, e.g. robot1/ for a fleet (a '/' is added at the end)")
+                                 "/wheel_odom, e.g. robot1/ for a fleet (a '/' is added at the end); with vehicles, "
+                                 "before each vehicle's namespace")
+    # A fleet in one simulator (asoc_ugv_sim.fleet) and the rates of the auxiliary topics.
+    vehicles: tuple[str, ...] = param(
+        [], "namespaces of the vehicles this simulator runs, e.g. [robot1, robot2]: one process and one /clock, each "
+        "vehicle's topics and services under its namespace, its frames prefixed by it; the vehicle.* parameters are "
+        "shared, the vehicles do not collide; empty: one vehicle at the root")
+    initial_poses: tuple[float, ...] = param(
+        [], "with vehicles: initial and reset pose of each, x0, y0, yaw0, x1, y1, yaw1, ... [m, m, rad]; empty: every "
+        "vehicle at initial_x, initial_y, initial_yaw")
+    wheel_odom_decimation: int = param(
+        0, "publish /wheel_odom with every k-th state; 0: every state in wall and sim, in lockstep every 20 ms of "
+        "simulated time (every 4th state at 5 ms periods)", lo=0, hi=100_000)
+    tf_decimation: int = param(
+        0, "publish /tf with every k-th state; 0: every state in wall and sim, in lockstep every 20 ms of simulated "
+        "time (every 4th state at 5 ms periods)", lo=0, hi=100_000)
 
     def __post_init__(self) -> None:
         steps = self.lockstep_period * self.physics_rate
@@ -162,6 +173,27 @@ class SimulatorConfig:
                 f"publish_rate/clock_rate: must not exceed physics_rate ({self.physics_rate:g} Hz), "
                 f"got {self.tick_rate:g} Hz"
             )
+        fleet_poses(self.initial_poses, len(self.namespaces), (self.initial_x, self.initial_y, self.initial_yaw))
+
+    @property
+    def namespaces(self) -> tuple[str, ...]:
+        """The vehicles' namespaces, ``("",)`` for one vehicle at the root (``fleet.vehicle_namespaces``)."""
+        return vehicle_namespaces(self.vehicles)
+
+    @property
+    def poses(self) -> list[tuple[float, float, float]]:
+        """Initial pose (X [m], Y [m], yaw [rad]) of each vehicle."""
+        return fleet_poses(self.initial_poses, len(self.namespaces), (self.initial_x, self.initial_y, self.initial_yaw))
+
+    def vehicle_prefix(self, namespace: str) -> str:
+        """Frame prefix of the vehicle ``namespace``: ``tf_frame_prefix``, then the namespace and '/' (if any)."""
+        return self.frame_prefix + (namespace + "/" if namespace else "")
+
+    def every(self, decimation: int) -> int:
+        """Publish with every so many states: ``decimation``, or its default (0) for the time mode."""
+        if decimation > 0:
+            return decimation
+        return max(1, round(0.02 / self.lockstep_period)) if self.time_mode == "lockstep" else 1
 
     @property
     def frame_prefix(self) -> str:
@@ -178,111 +210,6 @@ class SimulatorConfig:
     def tick_rate(self) -> float:
         """Rate [Hz] of the pacing timer in wall and sim modes."""
         return max(self.publish_rate, self.clock_rate) if self.time_mode == "sim" else self.publish_rate
-
-
-class _Pacer:
-    """Real-time pacing of the physics steps (wall and sim modes): which steps are due, slips, lateness.
-
-    Step k (counted from 0) is due at wall time ``wall0 + (k + 1) dt``. ROS-free: the
-    node passes ``time.monotonic()`` readings [s] and its step counter.
-
-    Parameters
-    ----------
-    physics_rate : float
-        [Hz], ``1 / dt``.
-    tick_period : float
-        Period of the pacing timer [s]: a step computed at a tick may be that much late by design.
-    max_catchup : float
-        Most simulated time [s] computed in one go; beyond it the simulation slips.
-    wall0 : float
-        Pacing origin, a ``time.monotonic()`` reading [s].
-    """
-
-    def __init__(self, physics_rate: float, tick_period: float, max_catchup: float, wall0: float) -> None:
-        self.rate = physics_rate  # [Hz]
-        self.dt = 1.0 / physics_rate  # [s]
-        self.tick_period = tick_period  # [s]
-        self.cap = max(1, int(max_catchup * physics_rate))  # [steps]
-        # A step computed at a tick may be up to one tick period after its due time by design;
-        # it is late if it comes more than one physics period after that.
-        self.allowed = tick_period + self.dt  # [s]
-        self.wall0 = wall0  # [s], moves on at each slip
-        self.slip_ns = 0  # simulated time given up to slips [ns]
-        self.slips = 0
-        self.late = 0  # late steps since the start
-        self.late_window = 0  # late steps in the current diagnostics window
-        self.max_lateness = 0.0  # [s] in the current window
-
-    def due(self, now: float, k: int) -> tuple[int, int]:
-        """Return (steps to compute now, steps skipped by a slip) at wall time ``now`` [s] after step ``k``.
-
-        Too far behind real time (an overloaded machine, a suspended process), the steps
-        beyond ``max_catchup`` are given up: the pacing origin moves on by that much,
-        counted as late steps and one slip.
-        """
-        due = int((now - self.wall0) * self.rate) - k
-        if due <= self.cap:
-            return max(due, 0), 0
-        skipped = due - self.cap
-        self.wall0 += skipped * self.dt
-        self.slip_ns += round(skipped * self.dt * 1e9)
-        self.slips += 1
-        self.late += skipped
-        self.late_window += skipped
-        return self.cap, skipped
-
-    def record(self, now: float, k: int) -> None:
-        """Step ``k`` was computed at wall time ``now`` [s]: count it late if it is."""
-        lateness = now - (self.wall0 + k * self.dt)
-        if lateness > self.allowed:
-            self.late += 1
-            self.late_window += 1
-        self.max_lateness = max(self.max_lateness, lateness)
-
-    def new_window(self) -> None:
-        """Start a diagnostics window (late steps and maximum lateness from zero)."""
-        self.late_window = 0
-        self.max_lateness = 0.0
-
-
-def _odometry_message(prefix: str = "") -> Odometry:
-    """Make an Odometry message in ``odom`` -> ``base_link`` (REP 105, ``prefix`` before both), to be refilled."""
-    msg = Odometry()
-    msg.header.frame_id = prefix + interface.ODOM_FRAME
-    msg.child_frame_id = prefix + interface.BASE_FRAME
-    return msg
-
-
-def _fill_odometry(msg: Odometry, stamp_ns: int, pose: Sequence[float], twist: Sequence[float]) -> None:
-    """Stamp ``msg`` and set its pose (X [m], Y [m], yaw [rad]) and body twist (v_x [m/s], v_y [m/s], w [rad/s])."""
-    ns_to_stamp(stamp_ns, msg.header.stamp)
-    p = msg.pose.pose
-    p.position.x = float(pose[0])
-    p.position.y = float(pose[1])
-    half = 0.5 * float(pose[2])
-    p.orientation.z = math.sin(half)
-    p.orientation.w = math.cos(half)
-    t = msg.twist.twist
-    t.linear.x = float(twist[0])
-    t.linear.y = float(twist[1])
-    t.angular.z = float(twist[2])
-
-
-def _fill_joints(msg: JointState, buf: np.ndarray, position: tuple[Any, np.ndarray], velocity: tuple[Any, np.ndarray],
-                 torque: np.ndarray) -> None:
-    """Set a JointState's arrays: n swivel joints then 2n wheel joints, in ``buf`` (3n,) as scratch.
-
-    ``position`` is (swivel angles [rad], wheel angles [rad]), ``velocity`` their rates
-    [rad/s]; the effort is 0 for the swivels and ``torque`` [N m] for the wheels.
-    """
-    n = buf.shape[0] // 3
-    buf[:n], buf[n:] = position
-    msg.position = array.array("d", buf.tobytes())
-    buf[:n], buf[n:] = velocity
-    msg.velocity = array.array("d", buf.tobytes())
-    buf[:n] = 0.0
-    buf[n:] = torque
-    msg.effort = array.array("d", buf.tobytes())
 
 
 def _physics_status(name: str, stats: dict[str, float | int | str], lockstep: bool) -> DiagnosticStatus:
@@ -315,13 +242,18 @@ def _speed_text(vx: float, vy: float, limit: float) -> str:
             "check the torque commands and the motor limits")
 
 
-def _check_command_sources(node: Node, last: tuple[str, ...]) -> tuple[str, ...]:
+def _who(slot: VehicleSlot) -> str:
+    """The start of a log line about one vehicle: '' for the vehicle at the root, else ``robot1: ``."""
+    return f"{slot.name}: " if slot.name else ""
+
+
+def _check_command_sources(node: Node, last: tuple[str, ...], command: str = interface.COMMAND) -> tuple[str, ...]:
     """Warn once per set of nodes when more than one publishes on the command topic; return the set now.
 
     Two controllers (or a controller and a replay) feeding one vehicle make the applied
     torque flip between them at their rates, with no error anywhere else.
     """
-    topic = node.resolve_topic_name(interface.COMMAND)
+    topic = node.resolve_topic_name(command)
     infos = node.get_publishers_info_by_topic(topic)
     sources = tuple(sorted(f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos))
     if len(sources) > 1 and sources != last:
@@ -332,104 +264,103 @@ def _check_command_sources(node: Node, last: tuple[str, ...]) -> tuple[str, ...]
     return sources
 
 
+def _statistics(node: SimulatorNode, slots: Sequence[VehicleSlot], sources: int) -> dict[str, float | int | str]:
+    """The /diagnostics figures of ``slots`` (summed over them) with the node's time and pacing figures."""
+    pacer = node.pacer
+    return {
+        "time_mode": node.config.time_mode,
+        "sim_time_s": node.fleet.sim_time,
+        "steps": node.fleet.k,
+        "real_time_factor": node.rtf,
+        "late_steps": pacer.late,
+        "late_steps_window": pacer.late_window,
+        "max_lateness_ms": 1e3 * pacer.max_lateness,
+        "slips": pacer.slips,
+        "commands_accepted": sum(s.gate.accepted for s in slots),
+        "commands_rejected_length": sum(s.gate.rejected_length for s in slots),
+        "commands_rejected_nonfinite": sum(s.gate.rejected_nonfinite for s in slots),
+        "torque_values_clamped": sum(s.gate.clamped_values for s in slots),
+        "command_timeouts": sum(s.timeout.timeouts for s in slots),
+        "resets": sum(s.resets for s in slots),
+        "command_publishers": sources,
+    }
+
+
 class SimulatorNode(Node):
-    """The simulator; see the module docstring. ``Node`` kwargs (e.g. ``context``) pass through."""
+    """The simulator; see the module docstring. ``Node`` kwargs (e.g. ``context``) pass through.
+
+    The vehicles are a ROS-free :class:`~asoc_ugv_sim.fleet.Fleet` (one slot at the root by
+    default); each has a :class:`~asoc_ugv_sim.vehicle_output.VehicleOutput` (its publishers),
+    a command subscription and a reset service.
+    """
 
     def __init__(self, node_name: str = "simulator", **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
         self.config = cfg = declare_config(self, SimulatorConfig)
         self.vehicle = declare_vehicle_params(self)
         self.model = AsocModel(self.vehicle, cfg.model)
-        n = self.n = self.model.n
+        self.n = self.model.n
         self._dt = 1.0 / cfg.physics_rate
         self._lockstep = cfg.time_mode == "lockstep"
         self._sim_stamps = cfg.time_mode != "wall"
+        motor = MotorSettings(cfg.torque_limit, cfg.wheel_speed_limit, cfg.command_timeout * cfg.physics_rate,
+                              cfg.brake_torque, cfg.brake_gain)
+        self.fleet = Fleet(self.model, cfg.namespaces, cfg.poses, dt=self._dt, swivel=cfg.initial_swivel, motor=motor,
+                           substeps=cfg.substeps)
 
-        # state and preallocated work arrays; the split views stay valid (x is only written in place)
-        self._x0 = self.model.initial_state(
-            pose=(cfg.initial_x, cfg.initial_y, cfg.initial_yaw),
-            caster_headings=cfg.initial_yaw + cfg.initial_swivel,
-        )
-        self._x = self._x0.copy()
-        self._x_prev = np.empty_like(self._x)
-        self._state = self.model.split(self._x)  # pose, velocity, alpha, wheel angles
-        self._state_prev = self.model.split(self._x_prev)
-        self._zero = np.zeros(2 * n)
-        self._applied = self._zero  # torque applied during the last step [N m] (a view, not a copy)
-        self._swivel0 = np.empty(n)
-        self._swivel1 = np.empty(n)
-        self._dtheta = np.empty(2 * n)
-        self._odometry = WheelOdometry(self.vehicle)
-        self._odometry.reset(self.model.split(self._x0)[0])
-        self._gate = CommandGate(2 * n, cfg.torque_limit, cfg.wheel_speed_limit)
-        self._timeout = CommandTimeout(2 * n, cfg.command_timeout * cfg.physics_rate, cfg.brake_torque, cfg.brake_gain)
-
-        # Load the compiled kernels now (numba: seconds on first use), not in the first tick.
-        scratch = self._x0.copy()
-        self.model.step(scratch, self._zero, self._dt)
-        self.model.caster_rates(scratch)
-        WheelOdometry(self.vehicle).update(np.zeros(2 * n), np.zeros(n), np.zeros(n), self._dt)
-        self._gate.motor.clamp(self._zero, self._zero)
-
-        # time: step counter k, t = k dt
-        self._k = 0
-        self._resets = 0
         # wall/sim pacing; in wall mode stamp = _ros0 + slip + t, from the system clock (the simulator
         # is the clock source of the sim and lockstep modes, so its own use_sim_time must not matter)
-        self._pacer = _Pacer(cfg.physics_rate, 1.0 / cfg.tick_rate, cfg.max_catchup, time.monotonic())
+        self.pacer = Pacer(cfg.physics_rate, 1.0 / cfg.tick_rate, cfg.max_catchup, time.monotonic())
         self._ros0_ns = RosClock(clock_type=ClockType.SYSTEM_TIME).now().nanoseconds
         self._window_wall = time.monotonic()
         self._window_k = 0
-        self._rtf = float("nan")
+        self.rtf = float("nan")
         self._next_publish = 0.0
         self._next_clock = 0.0
         self._last_publish_wall = 0.0
-        self._waiting_since: float | None = None
-        self._commands_since_start = 0
-        self._command_sources: tuple[str, ...] = ()  # publishing nodes on the command topic, last check
+        self._published = 0  # states published in wall/sim mode (the decimation counts them)
+        self._sources: list[tuple[str, ...]] = [() for _ in self.fleet.slots]  # command publishers, last check
         self._create_interfaces()
 
+        names = ", ".join(s.name for s in self.fleet.slots)
         self.get_logger().info(
-            f"simulator: {n} casters, model {cfg.model}, time mode {cfg.time_mode}, physics {cfg.physics_rate:g} Hz"
+            f"simulator: {self.n} casters, model {cfg.model}, time mode {cfg.time_mode}, "
+            f"physics {cfg.physics_rate:g} Hz"
             + (f", lockstep period {cfg.lockstep_period:g} s ({cfg.substeps} steps)" if self._lockstep else
                f", publishing at {cfg.publish_rate:g} Hz")
+            + (f", {len(self.fleet)} vehicles: {names}" if names else "")
         )
         if self._lockstep:
-            self._publish_state()
-            self._waiting_since = time.monotonic()
+            self._publish_states()
 
     def _create_interfaces(self) -> None:
-        """Create the publishers, messages (built once, refilled), the command subscription, service and timers."""
+        """Create the publishers, the vehicles' outputs, command subscriptions, reset services, and the timers."""
         cfg = self.config
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         # Publishers keep history_depth samples: a reliable KEEP_LAST writer drops what a slow
         # reader (a recorder on a loaded machine, lock-step at several hundred states/s) has not
         # acknowledged yet; 10 would be 15 ms of lock-step output.
         out = QoSProfile(depth=cfg.history_depth, reliability=ReliabilityPolicy.RELIABLE)
-        self._pub_odom = self.create_publisher(Odometry, interface.ODOM, out)
-        self._pub_wheel_odom = self.create_publisher(Odometry, interface.WHEEL_ODOM, out)
-        self._pub_joints = self.create_publisher(JointState, interface.JOINT_STATES, out)
         self._pub_diag = self.create_publisher(DiagnosticArray, interface.DIAGNOSTICS, out)
         self._pub_clock = self.create_publisher(Clock, interface.CLOCK_TOPIC, out) if self._sim_stamps else None
-        self._pub_resets = self.create_publisher(UInt32, _RESETS, _LATCHED)
-        self._pub_resets.publish(UInt32(data=0))
-        self._odom_msg = _odometry_message(cfg.frame_prefix)
-        self._wheel_odom_msg = _odometry_message(cfg.frame_prefix)
-        self._tf = TfOutput(self, self.model, cfg.frame_prefix, cfg.history_depth, self._stamp_ns()) \
-            if cfg.publish_tf else None
-        self._joint_msg = JointState()
-        self._joint_msg.name = interface.joint_names(self.n)
-        self._clock_msg = Clock()
-        self._buf = np.empty(3 * self.n)
-
-        self.create_subscription(Float64MultiArray, interface.COMMAND, self._on_command, qos)
-        self.create_service(Trigger, "~/reset", self._on_reset)
+        self._clock = clock_template()
+        self.outputs = [
+            VehicleOutput(self, self.model, slot.name, cfg.vehicle_prefix(slot.name), depth=cfg.history_depth,
+                          stamp_ns=self._stamp_ns(), publish_tf=cfg.publish_tf,
+                          wheel_odom_every=cfg.every(cfg.wheel_odom_decimation), tf_every=cfg.every(cfg.tf_decimation))
+            for slot in self.fleet.slots
+        ]
+        for i, slot in enumerate(self.fleet.slots):
+            self.create_subscription(Float64MultiArray, vehicle_topic(slot.name, interface.COMMAND),
+                                     functools.partial(self._on_command, i), qos)
+            service = vehicle_topic(slot.name, interface.RESET_TOPIC[1:]) if slot.name else "~/reset"
+            self.create_service(Trigger, service, functools.partial(self._on_reset, i))
         # Timers on the steady clock: pacing is wall time whatever use_sim_time says.
         steady = RosClock(clock_type=ClockType.STEADY_TIME)
         if self._lockstep:
             self.create_timer(min(0.1, cfg.discovery_period), self._on_lockstep_timer, clock=steady)
         else:
-            self.create_timer(self._pacer.tick_period, self._on_tick, clock=steady)
+            self.create_timer(self.pacer.tick_period, self._on_tick, clock=steady)
         self.create_timer(cfg.diagnostics_period, self._on_diagnostics, clock=steady)
         if cfg.log_period > 0.0:
             self.create_timer(cfg.log_period, self._log_status, clock=steady)
@@ -439,195 +370,144 @@ class SimulatorNode(Node):
     @property
     def sim_time(self) -> float:
         """Simulated time [s] of the current state."""
-        return self._k * self._dt
+        return self.fleet.sim_time
 
     def _stamp_ns(self) -> int:
-        t_ns = round(self._k * 1e9 / self.config.physics_rate)
+        t_ns = round(self.fleet.k * 1e9 / self.config.physics_rate)
         if self._sim_stamps:
             return t_ns
-        return self._ros0_ns + self._pacer.slip_ns + t_ns
-
-    # -- physics -------------------------------------------------------------------------------
-
-    def _step(self, tau: np.ndarray) -> None:
-        """One physics step under ``tau`` with the wheel odometry update."""
-        pose, _, alpha, wheels = self._state
-        pose0, _, alpha0, wheels0 = self._state_prev
-        np.copyto(self._x_prev, self._x)
-        self.model.step(self._x, tau, self._dt)
-        np.subtract(alpha0, pose0[2], out=self._swivel0)  # swivel angles alpha_i - phi, not wrapped
-        np.subtract(alpha, pose[2], out=self._swivel1)
-        np.subtract(wheels, wheels0, out=self._dtheta)
-        self._odometry.update(self._dtheta, self._swivel0, self._swivel1, self._dt)
-        self._applied = tau
-        self._k += 1
-
-    def _wheel_speeds(self) -> np.ndarray:
-        """Wheel speeds (2n,) [rad/s] of the current state, eqs. (1)-(5) (a new array)."""
-        return self.model.caster_rates(self._x)[1]
-
-    def _command_for_step(self) -> np.ndarray:
-        """Choose the torque for the step starting at step ``_k``: the last command, or the brake once it timed out."""
-        timeouts = self._timeout.timeouts
-        tau = self._timeout.torque(self._k, self._gate.tau, self._wheel_speeds)
-        if self._timeout.timeouts != timeouts:
-            self.get_logger().warning(
-                f"no torque command for {self.config.command_timeout:g} s: command dropped, braking",
-                throttle_duration_sec=5.0,
-            )
-        return self._gate.limit_step(tau, self._wheel_speeds)
+        return self._ros0_ns + self.pacer.slip_ns + t_ns
 
     def _catch_up(self) -> None:
         """Compute the physics steps due by now (wall and sim modes), counting late ones."""
-        pacer = self._pacer
-        due, skipped = pacer.due(time.monotonic(), self._k)
+        pacer = self.pacer
+        due, skipped = pacer.due(time.monotonic(), self.fleet.k)
         if skipped:
             self.get_logger().warning(
                 f"simulation fell {skipped * self._dt:.3f} s behind real time: slipping", throttle_duration_sec=5.0
             )
         for _ in range(due):
-            self._step(self._command_for_step())
-            pacer.record(time.monotonic(), self._k)
+            self.fleet.step_all(self._warn_timeout)
+            pacer.record(time.monotonic(), self.fleet.k)
+
+    def _warn_timeout(self, slot: VehicleSlot) -> None:
+        self.get_logger().warning(
+            f"{_who(slot)}no torque command for {self.config.command_timeout:g} s: command dropped, braking",
+            throttle_duration_sec=5.0,
+        )
 
     # -- callbacks -----------------------------------------------------------------------------
 
     def _on_tick(self) -> None:
         self._catch_up()
-        tick_period = self._pacer.tick_period
-        now = time.monotonic() - self._pacer.wall0
+        tick_period = self.pacer.tick_period
+        now = time.monotonic() - self.pacer.wall0
         if self._pub_clock is not None and now >= self._next_clock:
             self._next_clock = max(self._next_clock + 1.0 / self.config.clock_rate, now - tick_period)
             self._publish_clock()
         if now >= self._next_publish:
             self._next_publish = max(self._next_publish + 1.0 / self.config.publish_rate, now - tick_period)
-            self._publish_state(clock=False)
+            self._publish_states(clock=False)
 
-    def _on_command(self, msg: Float64MultiArray) -> None:
+    def _on_command(self, index: int, msg: Float64MultiArray) -> None:
         if not self._lockstep:
             self._catch_up()  # the old command up to now; the new one from the next step on
-        why = self._gate.check(msg.data, self._wheel_speeds())
+        slot = self.fleet.slots[index]
+        why = slot.check(msg.data)
         if why is not None:
             self.get_logger().warning(
-                f"torque command rejected ({why}); rejected so far: {self._gate.rejected}", throttle_duration_sec=1.0
+                f"{_who(slot)}torque command rejected ({why}); rejected so far: {slot.gate.rejected}",
+                throttle_duration_sec=1.0,
             )
-        elif self._gate.last_clamped:
-            self.get_logger().warning(_clamp_text(self._gate), throttle_duration_sec=1.0)
+        elif slot.gate.last_clamped:
+            self.get_logger().warning(_who(slot) + _clamp_text(slot.gate), throttle_duration_sec=1.0)
         if self._lockstep:
-            tau = self._zero if why is not None else self._gate.tau  # a rejected period runs with zero torque
-            for _ in range(self.config.substeps):
-                self._step(self._gate.limit_step(tau, self._wheel_speeds))
-            self._commands_since_start += 1
-            self._publish_state()
-            self._waiting_since = time.monotonic()
+            # a rejected period runs with zero torque; every vehicle's command before the step
+            if self.fleet.lockstep_command(index, None if why is not None else slot.gate.tau):
+                self.fleet.run_period()
+                self._publish_states()
         elif why is None:
-            self._timeout.arrived(self._k)
+            slot.timeout.arrived(self.fleet.k)
 
     def _on_lockstep_timer(self) -> None:
         idle = time.monotonic() - self._last_publish_wall  # [s]
-        if self._waiting_since is not None and idle >= self.config.discovery_period:
-            self._publish_state()
+        if idle >= self.config.discovery_period:
+            self._publish_states(self.fleet.waiting())
 
-    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+    def _on_reset(self, index: int, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         if not self._lockstep:
             self._catch_up()
-        np.copyto(self._x, self._x0)
-        self._odometry.reset(self._state[0])
-        self._applied = self._zero
-        self._timeout.forget()
-        self._resets += 1
-        self._pub_resets.publish(UInt32(data=self._resets))  # before the next state: the controller drops its path
-        self._publish_state()
+        slot = self.fleet.slots[index]
+        slot.reset()
+        # before the next state: the controller drops its path
+        self.outputs[index].pub_resets.publish(UInt32(data=slot.resets))
+        self._publish_states([slot])
         response.success = True
-        cfg = self.config
-        response.message = (
-            f"reset to x {cfg.initial_x:g} m, y {cfg.initial_y:g} m, yaw {cfg.initial_yaw:g} rad at rest "
-            f"(t = {self.sim_time:.3f} s)"
-        )
+        x, y, yaw = slot.pose0
+        response.message = (f"{_who(slot)}reset to x {x:g} m, y {y:g} m, yaw {yaw:g} rad at rest "
+                            f"(t = {self.sim_time:.3f} s)")
         self.get_logger().info(response.message)
         return response
 
     # -- publishing ----------------------------------------------------------------------------
 
     def _publish_clock(self) -> None:
-        ns_to_stamp(self._stamp_ns(), self._clock_msg.clock)
-        self._pub_clock.publish(self._clock_msg)  # type: ignore[union-attr]
+        self._pub_clock.publish(self._clock.fill(self._stamp_ns(), ()))  # type: ignore[union-attr]
 
-    def _publish_state(self, clock: bool = True) -> None:
-        """Publish /clock (sim stamps), /joint_states, /wheel_odom, /odom and /tf for the current state."""
+    def _publish_states(self, slots: Sequence[VehicleSlot] | None = None, clock: bool = True) -> None:
+        """Publish /clock (sim stamps) and the state topics and /tf of ``slots`` (default: every vehicle)."""
         stamp = self._stamp_ns()
         if clock and self._pub_clock is not None:
             self._publish_clock()
-        pose, vel, alpha, wheels = self._state
-        phi = float(pose[2])
-        cph = math.cos(phi)
-        sph = math.sin(phi)
-        vx, vy, w = float(vel[0]), float(vel[1]), float(vel[2])
-        if math.hypot(vx, vy) > self.config.max_speed_warning:
-            self.get_logger().warning(_speed_text(vx, vy, self.config.max_speed_warning), throttle_duration_sec=2.0)
-        # joint states: rates from the model's kinematics at this state, eqs. (1)-(2)
-        alpha_dot, omega = self.model.caster_rates(self._x)
-        ns_to_stamp(stamp, self._joint_msg.header.stamp)
-        _fill_joints(self._joint_msg, self._buf, (wrap_angle(alpha - phi), wheels), (alpha_dot - w, omega),
-                     self._applied)
-        self._pub_joints.publish(self._joint_msg)
-        odo = self._odometry
-        _fill_odometry(self._wheel_odom_msg, stamp, odo.pose, odo.velocity)
-        self._pub_wheel_odom.publish(self._wheel_odom_msg)
-        # ground truth, twist in base_link (REP 105)
-        _fill_odometry(self._odom_msg, stamp, (pose[0], pose[1], phi), (cph * vx + sph * vy, -sph * vx + cph * vy, w))
-        self._pub_odom.publish(self._odom_msg)
-        if self._tf is not None:
-            self._tf.publish(stamp, self._x, odo.pose if self.config.tf_odometry == "wheel" else None)
+        number = self.fleet.periods if self._lockstep else self._published
+        self._published += 1
+        wheel = self.config.tf_odometry == "wheel"
+        limit = self.config.max_speed_warning
+        for slot in self.fleet.slots if slots is None else slots:
+            vel = slot.state[1]
+            if math.hypot(vel[0], vel[1]) > limit:
+                self.get_logger().warning(_who(slot) + _speed_text(float(vel[0]), float(vel[1]), limit),
+                                          throttle_duration_sec=2.0)
+            self.outputs[self.fleet.slots.index(slot)].publish(slot, stamp, number, wheel)
         self._last_publish_wall = time.monotonic()
 
     # -- diagnostics ---------------------------------------------------------------------------
 
     def statistics(self) -> dict[str, float | int | str]:
-        """Counters and rates (what /diagnostics carries), for tests and tools."""
-        g = self._gate
-        pacer = self._pacer
-        return {
-            "time_mode": self.config.time_mode,
-            "sim_time_s": self.sim_time,
-            "steps": self._k,
-            "real_time_factor": self._rtf,
-            "late_steps": pacer.late,
-            "late_steps_window": pacer.late_window,
-            "max_lateness_ms": 1e3 * pacer.max_lateness,
-            "slips": pacer.slips,
-            "commands_accepted": g.accepted,
-            "commands_rejected_length": g.rejected_length,
-            "commands_rejected_nonfinite": g.rejected_nonfinite,
-            "torque_values_clamped": g.clamped_values,
-            "command_timeouts": self._timeout.timeouts,
-            "resets": self._resets,
-            "command_publishers": len(self._command_sources),
-        }
+        """Counters and rates (what /diagnostics carries), summed over the vehicles, for tests and tools."""
+        return _statistics(self, self.fleet.slots, max((len(s) for s in self._sources), default=0))
 
     def _on_diagnostics(self) -> None:
         now = time.monotonic()
         if not self._lockstep:
             self._catch_up()
-        self._command_sources = _check_command_sources(self, self._command_sources)
+        slots = self.fleet.slots
+        for i, slot in enumerate(slots):
+            self._sources[i] = _check_command_sources(self, self._sources[i], vehicle_topic(slot.name,
+                                                                                            interface.COMMAND))
         wall = now - self._window_wall
         if wall > 0.0:
-            self._rtf = (self._k - self._window_k) * self._dt / wall
+            self.rtf = (self.fleet.k - self._window_k) * self._dt / wall
         msg = DiagnosticArray()
         ns_to_stamp(self._stamp_ns(), msg.header.stamp)
         msg.status = [_physics_status(f"{self.get_name()}: physics", self.statistics(), self._lockstep)]
+        if len(slots) > 1:  # one status more per vehicle, with its own counters
+            msg.status += [_physics_status(f"{self.get_name()}: physics {slot.name}",
+                                           _statistics(self, [slot], len(self._sources[i])), self._lockstep)
+                           for i, slot in enumerate(slots)]
         self._pub_diag.publish(msg)
         self._window_wall = now
-        self._window_k = self._k
-        self._pacer.new_window()
+        self._window_k = self.fleet.k
+        self.pacer.new_window()
 
     def _log_status(self) -> None:
-        g = self._gate
+        st = self.statistics()
+        rejected = st["commands_rejected_length"] + st["commands_rejected_nonfinite"]  # type: ignore[operator]
         self.get_logger().info(
-            f"t_sim {self.sim_time:.2f} s, real-time factor {self._rtf:.2f}, late steps {self._pacer.late}, "
-            f"commands {g.accepted} (rejected {g.rejected}, clamped values {g.clamped_values}), "
-            f"timeouts {self._timeout.timeouts}"
+            f"t_sim {self.sim_time:.2f} s, real-time factor {self.rtf:.2f}, late steps {self.pacer.late}, "
+            f"commands {st['commands_accepted']} (rejected {rejected}, clamped values {st['torque_values_clamped']}), "
+            f"timeouts {st['command_timeouts']}"
         )
-
 
 USAGE = f"""
 usage: simulator [--help] [--ros-args --params-file config/asoc_ugv.yaml -p name:=value ...]

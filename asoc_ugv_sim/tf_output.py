@@ -101,15 +101,19 @@ class TfOutput:
     ``robot_description`` and ``/tf_static`` are reliable, transient local, depth 1, as
     robot_state_publisher and tf2_ros's static broadcaster offer them: a late subscriber
     (RViz) still gets them. ``/tf`` keeps ``depth`` samples like the other state topics.
+    ``namespace`` (a vehicle of a fleet) goes before ``robot_description``; /tf and /tf_static
+    are absolute, shared by the fleet.
     """
 
-    def __init__(self, node: Node, model: AsocModel, prefix: str, depth: int, stamp_ns: int) -> None:
+    def __init__(self, node: Node, model: AsocModel, prefix: str, depth: int, stamp_ns: int, *,
+                 namespace: str = "") -> None:
         self._model = model
         self._prefix = prefix
         latched = QoSProfile(
             depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
         )
-        self._pub_description = node.create_publisher(String, interface.ROBOT_DESCRIPTION, latched)
+        description = f"{namespace}/{interface.ROBOT_DESCRIPTION}" if namespace else interface.ROBOT_DESCRIPTION
+        self._pub_description = node.create_publisher(String, description, latched)
         try:
             self._pub_description.publish(String(data=vehicle_urdf(model.params, prefix=prefix)))
         except UrdfError as exc:  # the model runs with any inertias; a URDF needs the wheels' share below J_C

@@ -221,7 +221,8 @@ def test_simulator_and_controller_compose_in_one_process(context: Context, law: 
     ctl = ControllerNode(context=context, parameter_overrides=vehicle_overrides(
         {"lockstep": True, "corner": "blend", "max_accel": 4.0, "controller_type": law}))
     # the state publishers keep history_depth (default 1000) samples for a slow reader
-    publishers = (sim._pub_odom, sim._pub_wheel_odom, sim._pub_joints, sim._pub_clock)
+    out = sim.outputs[0]
+    publishers = (out.pub_odom, out.pub_wheel_odom, out.pub_joints, sim._pub_clock)
     assert {p.qos_profile.depth for p in publishers} == {1000}
     probe = rclpy.create_node("probe", context=context)
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)

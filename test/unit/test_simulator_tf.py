@@ -58,7 +58,10 @@ def run(context: Context, **params: Any) -> dict[str, list[Any]]:
     """Drive a lock-step simulator with ``params`` for STEPS periods; return what it published."""
     vehicle = load_params_section(CONFIG)["vehicle"]
     overrides = [Parameter(f"vehicle.{k}", value=v) for k, v in vehicle.items()]
-    overrides += [Parameter(k, value=v) for k, v in {"time_mode": "lockstep", "log_period": 0.0, **params}.items()]
+    # every state's /tf and /wheel_odom (lock-step decimates them by default: test_fleet.py)
+    every = {"tf_decimation": 1, "wheel_odom_decimation": 1}
+    overrides += [Parameter(k, value=v) for k, v in {"time_mode": "lockstep", "log_period": 0.0, **every,
+                                                     **params}.items()]
     sim = SimulatorNode(context=context, parameter_overrides=overrides)
     probe = rclpy.create_node("probe", context=context)
     got: dict[str, list[Any]] = {"odom": [], "wheel_odom": [], "joints": [], "tf": [], "static": [], "description": []}
