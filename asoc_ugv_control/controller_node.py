@@ -179,6 +179,9 @@ class ControllerConfig:
     max_coordinate: float = param(1e5, "reject a path with a coordinate beyond this", unit="m", gt=0.0, hi=1e12)
     max_path_duration: float = param(86_400.0, "reject a path lasting longer than this", unit="s", gt=0.0,
                                      hi=1e9)
+    reference_decimation: int = param(
+        0, "publish ~/reference and ~/tracking_error with every k-th control step; 0: every step on the timer, in "
+        "lockstep every 20 ms of control time (every 4th step at 200 Hz)", lo=0, hi=100_000)
 
     def __post_init__(self) -> None:
         if not self.odom_frame:
@@ -188,6 +191,13 @@ class ControllerConfig:
     def period(self) -> float:
         """Control period [s]."""
         return 1.0 / self.control_rate
+
+    @property
+    def reference_every(self) -> int:
+        """Publish the reference and the tracking error with every so many control steps (``reference_decimation``)."""
+        if self.reference_decimation > 0:
+            return self.reference_decimation
+        return max(1, round(0.02 * self.control_rate)) if self.lockstep else 1
 
     def tracker_config(self, model: AsocModel | None = None) -> TrackerConfig:
         """Return the path tracker's share of the parameters (``model``: its own, for the torque check)."""
@@ -543,6 +553,9 @@ class ControllerNode(Node):
         # Stamped with the state's time, not the tick's: the reference is what the state of that
         # stamp was compared with (in wall mode the latest /odom is up to one publish period older
         # than the tick), so /controller/reference pairs with /odom as the error does. Lock-step: equal.
+        # Decimated (reference_decimation): in lock-step two messages per step would cost as much as the loop.
+        if (self._stats.ticks - 1) % self.config.reference_every:
+            return
         state_ns = stamp_to_ns(self._odom.header.stamp) if self._odom is not None else now_ns
         fill_reference(self._ref_msg, state_ns, ref)
         self._pub_ref.publish(self._ref_msg)

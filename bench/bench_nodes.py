@@ -20,7 +20,7 @@ Four measurements, each with the real console scripts (``simulator``,
    (``lockstep:=true``) command for each state; in the same run the bare rclpy
    echo of ``bench_rclpy_floor.py`` over the same time (target: controller <= 2x floor).
 4. **Lock-step closed loop** (``time_mode:=lockstep``, 5 ms periods, controller
-   ``lockstep:=true``): simulated time per wall time (target >= 5x real time).
+   ``lockstep:=true``): simulated time per wall time (target >= 10x real time).
 
 Figures are from one run each: the machine is shared, so the script also
 prints how busy the whole machine was during each window.
@@ -244,18 +244,36 @@ class Monitor:
 
 
 _MODULES = {"simulator": "asoc_ugv_sim.simulator_node", "controller": "asoc_ugv_control.controller_node"}
-VARIANT = "stock"  # set from --variant: see _node_variant.py
+VARIANT = "stock"  # set from --variant: see _node_variant.py and _node_argv
+# Runs a node's main from another source tree (argv: tree, module, program name, args): the code before a change,
+# measured in the same run as the code after it. The editable install's finder goes first, so it is removed.
+_TREE_LAUNCHER = (
+    "import importlib, sys\n"
+    "tree, module = sys.argv[1:3]\n"
+    "sys.meta_path[:] = [f for f in sys.meta_path if not getattr(f, '__module__', '').startswith('__editable__')]\n"
+    "sys.path.insert(0, tree)\n"
+    "sys.exit(importlib.import_module(module).main(sys.argv[3:]))\n"
+)
 
 
 def _node_argv(name: str, namespace: str, params: list[str]) -> list[str]:
-    extra: list[str] = []
-    if ":=" in VARIANT:  # a parameter variant: the stock nodes with these parameters (both nodes)
-        argv = [str(BIN / name)]
-        extra = VARIANT.split(",")
-    elif VARIANT == "stock":
-        argv = [str(BIN / name)]
+    """The command line of node ``name`` for the variant of the run in progress (:data:`VARIANT`).
+
+    A variant is a comma-joined list of items: ``stock``, runtime variants of _node_variant.py
+    (``gc_freeze``, ``events``), parameters ``NAME:=VALUE`` for both nodes or
+    ``NODE:NAME:=VALUE`` for one (rcl's node-qualified form), and ``tree=DIR``: the nodes'
+    code from the source tree DIR (e.g. ``git archive`` of the commit before a change).
+    """
+    items = [v for v in VARIANT.split(",") if v]
+    extra = [v for v in items if ":=" in v]
+    tree = next((v.split("=", 1)[1] for v in items if v.startswith("tree=")), None)
+    runtime = [v for v in items if ":=" not in v and not v.startswith("tree=") and v != "stock"]
+    if tree is not None:
+        argv = [sys.executable, "-c", _TREE_LAUNCHER, tree, _MODULES[name], name]
+    elif runtime:
+        argv = [sys.executable, str(SCRIPT.parent / "_node_variant.py"), ",".join(runtime), _MODULES[name]]
     else:
-        argv = [sys.executable, str(SCRIPT.parent / "_node_variant.py"), VARIANT, _MODULES[name]]
+        argv = [str(BIN / name)]
     argv += ["--ros-args", "--params-file", str(CONFIG), "-r", f"__ns:={namespace}"]
     for p in [*params, *extra]:
         argv += ["-p", p]
@@ -652,7 +670,7 @@ def print_lockstep(r: dict[str, Any]) -> None:
         print(
             f"simulated {r['sim_seconds']:.1f} s in {r['wall_s']:.1f} s: "
             f"{r['speed']:.2f} x real time at 200 Hz control "
-            f"(target >= 5x): {'met' if r['speed'] >= 5.0 else 'NOT met'}; "
+            f"(target >= 10x): {'met' if r['speed'] >= 10.0 else 'NOT met'}; "
             f"{r['speed'] * CONTROL_RATE:.0f} control periods per second"
         )
         print(f"CPU per control period: simulator {r['cpu_us_per_period_simulator']:.0f} us, controller "
@@ -715,10 +733,10 @@ def main(argv: list[str] | None = None) -> int:  # noqa: PLR0912, PLR0915 (the o
                    help="run only these parts (repeatable; default all)")
     p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: from the process id)")
     p.add_argument("--variant", action="append", default=None,
-                   help="what-if runtime variant of the nodes: stock, gc_freeze, events, or a comma-joined mix; "
-                   "or node parameters NAME:=VALUE[,NAME:=VALUE] given to both stock nodes "
-                        "(bench/_node_variant.py); repeat to compare variants in one run, alternating "
-                        "(default: stock, the console scripts as installed)")
+                   help="what-if variant of the nodes, a comma-joined list of: stock, gc_freeze, events "
+                   "(bench/_node_variant.py); node parameters NAME:=VALUE (both nodes) or NODE:NAME:=VALUE (one); "
+                   "tree=DIR (the nodes' code from the source tree DIR, e.g. the commit before a change); repeat to "
+                   "compare variants in one run, alternating (default: stock, the console scripts as installed)")
     p.add_argument("--rounds", type=int, default=1, help="with several variants: rounds of alternation (default 1)")
     p.add_argument("--role", choices=("orchestrator", "probe"), default="orchestrator", help=argparse.SUPPRESS)
     p.add_argument("--namespace", default="", help=argparse.SUPPRESS)

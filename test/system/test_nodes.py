@@ -215,7 +215,7 @@ def run_lockstep(processes: Processes, observer: Callable[[str], Observer], tag:
     obs.record(String, "/controller/status", LATCHED, lambda m: m.data)
     obs.start()
     processes.start(f"simulator_{tag}", node("simulator", "time_mode:=lockstep", f"lockstep_period:={PERIOD}",
-                                             "log_period:=0.0"))
+                                             "log_period:=0.0", "wheel_odom_decimation:=1"))
     processes.start(f"controller_{tag}", node("controller", "lockstep:=true", f"control_rate:={1.0 / PERIOD}",
                                               *CONTROL))
     # Up: the simulator republishes its initial state while no command comes (discovery), and the

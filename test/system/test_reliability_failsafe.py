@@ -50,7 +50,8 @@ def _speed_since(odom: object, t: float) -> np.ndarray:
 def test_empty_path_at_3_m_s_stops_in_v_squared_over_2a(processes: Processes) -> None:
     """Lock-step: a straight path at 3 m/s, then an empty path: rest after ~v^2 / (2 max_decel)."""
     _sim(processes, "-p", "time_mode:=lockstep")
-    _ctl(processes, "-p", "lockstep:=true", "-p", "nominal_speed:=3.0", "-p", "max_accel:=2.0")
+    _ctl(processes, "-p", "lockstep:=true", "-p", "nominal_speed:=3.0", "-p", "max_accel:=2.0",
+         "-p", "reference_decimation:=1")
     with Probe("stop_probe") as probe:
         odom = probe.record(Odometry, "/odom", keep=_odom)
         refs = probe.record(Odometry, "/controller/reference", keep=_odom)

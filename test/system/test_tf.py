@@ -45,7 +45,8 @@ def angle_of(q: Any, axis: str) -> float:
 
 def test_tf_matches_odom_and_joint_states_and_description_arrives_late(processes: Processes) -> None:
     argv = [executable("simulator"), "--ros-args", "--params-file", str(CONFIG),
-            "-p", "simulator:time_mode:=lockstep", "-p", "simulator:log_period:=0.0"]  # fmt: skip
+            "-p", "simulator:time_mode:=lockstep", "-p", "simulator:log_period:=0.0",
+            "-p", "simulator:tf_decimation:=1"]  # fmt: skip
     processes.start("simulator", argv)
     with probe("tf_probe") as p:
         odom = p.record(Odometry, interface.ODOM_TOPIC, DEEP)

@@ -52,7 +52,8 @@ def _error(msg: Vector3Stamped) -> tuple[float, float]:
 def test_stamped_circle_preemption_at_speed_and_over_fast_path(processes: Processes) -> None:
     processes.start("simulator", _node("simulator", "time_mode:=lockstep", f"lockstep_period:={PERIOD}",
                                        "log_period:=0.0"))
-    processes.start("controller", _node("controller", "lockstep:=true", f"control_rate:={1.0 / PERIOD}"))
+    processes.start("controller", _node("controller", "lockstep:=true", f"control_rate:={1.0 / PERIOD}",
+                                        "reference_decimation:=1"))
     with probe("timing_probe") as pr:
         _run(processes, pr)
 
