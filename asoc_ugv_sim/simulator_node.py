@@ -13,12 +13,20 @@ ros2_control's forward effort controller takes them) and publishes
 * ``/joint_states`` (sensor_msgs/JointState): n swivel joints (``alpha_i - phi``
   wrapped, rate, effort 0) then 2n wheel joints (angle, rate, applied torque);
 * ``/clock`` in the ``sim`` and ``lockstep`` time modes; ``/diagnostics``;
-* ``/tf`` (tf2_msgs/TFMessage) with every state, same stamp: ``odom`` -> ``base_link``
+* ``/tf`` (tf2_msgs/TFMessage) with every state (lockstep: every ``tf_decimation``-th, by
+  default every 20 ms of simulated time; ``/wheel_odom`` likewise), same stamp: ``odom`` -> ``base_link``
   (ground truth, or the wheel odometry with ``tf_odometry: wheel``) and every moving
   joint (swivels, wheels); ``/tf_static`` (``base_link`` -> ``chassis``) and
   ``robot_description`` (std_msgs/String, the URDF of :mod:`asoc_ugv_sim.urdf`), both
   transient local, once; ``tf_frame_prefix`` goes before every frame (a fleet). The
   transforms are ROS-free, in :mod:`asoc_ugv_sim.transforms`.
+
+A fleet: with ``vehicles:=[robot1, robot2]`` one process simulates every vehicle (a
+:class:`~asoc_ugv_sim.fleet.Fleet`, ROS-free; per-vehicle publishers in
+:mod:`asoc_ugv_sim.vehicle_output`) on one step counter and one ``/clock``; each vehicle's
+topics and services are under its namespace (``robot1/odom``, ``robot1/simulator/reset``, ...),
+its frames prefixed by it, its initial pose from ``initial_poses``. In lockstep the fleet steps
+once every vehicle's command for the period has come.
 
 Service ``/simulator/reset`` (std_srvs/Trigger): back to the initial pose, at rest; each reset
 is announced on ``/simulator/resets`` (std_msgs/UInt32, reliable, transient local, depth 1: the
@@ -38,8 +46,8 @@ Time modes (parameter ``time_mode``), see docs/ros_interface.md:
     published: other nodes run with ``use_sim_time:=true``.
 ``lockstep``
     Deterministic. The state at t_k is published (``/clock``, ``/odom``,
-    ``/wheel_odom``, ``/joint_states``, one stamp), then the simulator waits for
-    one command, applies it for ``lockstep_period`` and publishes t_{k+1}. While
+    ``/joint_states``, decimated ``/wheel_odom`` and ``/tf``, one stamp), then the simulator
+    waits for one command (per vehicle), applies it for ``lockstep_period`` and publishes t_{k+1}. While
     it waits it republishes the current state every ``discovery_period`` of wall
     time (start-up discovery, a restarted controller). Runs as fast as the two
     processes can go.
@@ -52,7 +60,8 @@ zero torque, so that the loop goes on). The wheel motors have a torque-speed env
 (``torque_limit`` the stall torque, ``wheel_speed_limit`` the no-load speed, see
 :mod:`asoc_ugv_sim.actuators`): commands beyond it at their arrival are counted and warned
 about, and every physics step gets the command clamped to the envelope at that step's wheel
-speeds. These rules are ROS-free, in :mod:`asoc_ugv_sim.command_gate`.
+speeds. These rules are ROS-free, in :mod:`asoc_ugv_sim.command_gate`; the pacing of the wall
+and sim modes is :class:`~asoc_ugv_sim.pacing.Pacer`.
 
 Fail-safe warnings: the vehicle faster than ``max_speed_warning`` (throttled); more than one
 publisher on the command topic (once per set of publishing nodes, naming them; checked at
