@@ -637,6 +637,10 @@ class ControllerNode(Node):
             self._builder.shutdown()
         self._publish_torque(self._zero)
         self._pub_cmd.wait_for_all_acked(Duration(seconds=0.5))
+        # A decimated reference and error are sparse: a lost sample waits longer for its repair, so
+        # a recorder may still be missing the last ones; give them the time (nothing waits if acked).
+        for pub in (self._pub_ref, self._pub_err):
+            pub.wait_for_all_acked(Duration(seconds=2.0))
         print("[controller] zero torque sent on shutdown", flush=True)
 
 
