@@ -224,6 +224,9 @@ class ControllerConfig:
                                    gt=0.0, hi=3600.0)
     cmd_vel_stamped: bool = param(True, "~/cmd_vel is geometry_msgs/TwistStamped (false: Twist, as Nav2 Jazzy's "
                                   "default enable_stamped_cmd_vel: false)")
+    reference_decimation: int = param(
+        0, "publish ~/reference and ~/tracking_error with every k-th control step; 0: every step on the timer, in "
+        "lockstep every 20 ms of control time (every 4th step at 200 Hz)", lo=0, hi=100_000)
 
     def __post_init__(self) -> None:
         if not self.odom_frame:
@@ -233,6 +236,13 @@ class ControllerConfig:
     def period(self) -> float:
         """Control period [s]."""
         return 1.0 / self.control_rate
+
+    @property
+    def reference_every(self) -> int:
+        """Publish the reference and the tracking error with every so many control steps (``reference_decimation``)."""
+        if self.reference_decimation > 0:
+            return self.reference_decimation
+        return max(1, round(0.02 * self.control_rate)) if self.lockstep else 1
 
     def tracker_config(self, model: AsocModel | None = None) -> TrackerConfig:
         """Return the path tracker's share of the parameters (``model``: its own, for the torque check)."""
@@ -502,6 +512,9 @@ class ControllerNode(Node):
         # Stamped with the state's time, not the tick's: the reference is what the state of that
         # stamp was compared with (in wall mode the latest /odom is up to one publish period older
         # than the tick), so /controller/reference pairs with /odom as the error does. Lock-step: equal.
+        # Decimated (reference_decimation): in lock-step two messages per step would cost as much as the loop.
+        if (self._stats.ticks - 1) % self.config.reference_every:
+            return
         state_ns = stamp_to_ns(self._odom.header.stamp) if self._odom is not None else now_ns
         fill_reference(self._ref_msg, state_ns, ref)
         self._pub_ref.publish(self._ref_msg)
@@ -583,6 +596,10 @@ class ControllerNode(Node):
         self.action.shutdown()
         self._publish_torque(self._zero)
         self._pub_cmd.wait_for_all_acked(Duration(seconds=0.5))
+        # A decimated reference and error are sparse: a lost sample waits longer for its repair, so
+        # a recorder may still be missing the last ones; give them the time (nothing waits if acked).
+        for pub in (self._pub_ref, self._pub_err):
+            pub.wait_for_all_acked(Duration(seconds=2.0))
         print("[controller] zero torque sent on shutdown", flush=True)
 
 

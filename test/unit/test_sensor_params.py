@@ -35,7 +35,7 @@ def overrides(extra: dict[str, Any]) -> list[Parameter]:
 def test_defaults_are_ideal_sensors(context: Context) -> None:
     sim = SimulatorNode(context=context, parameter_overrides=overrides({"time_mode": "lockstep", "log_period": 0.0}))
     try:
-        assert sim._odometry.encoders is None and sim._odometry.output.period_ns == 0
+        assert sim.fleet.slots[0].odometry.encoders is None and sim.fleet.slots[0].odometry.output.period_ns == 0
         assert sim.describe_parameter("wheel_slip_noise").read_only
         assert "[1/sqrt(s)]" in sim.describe_parameter("wheel_slip_noise").description
     finally:
@@ -54,18 +54,20 @@ def test_radius_error_rate_and_latency_reach_wheel_odom(context: Context) -> Non
     executor.add_node(sim)
     executor.add_node(probe)
     try:
+        slot = sim.fleet.slots[0]
         for _ in range(400):  # 0.4 s of equal torques: straight ahead
-            sim._step(np.full(8, 0.4))
-        sim._publish_state()
+            slot.advance(np.full(8, 0.4), 1, sim.fleet.k)
+            sim.fleet.k += 1
+        sim._publish_states()
         deadline = time.monotonic() + 10.0
         while len(got) < 38 and time.monotonic() < deadline:  # samples at 10 .. 380 ms
             executor.spin_once(timeout_sec=0.05)
         stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in got]
         assert stamps == [10_000_000 * i for i in range(1, 39)]  # 390 and 400 ms are not due before 410, 420 ms
         # the odometry counts 1 % more distance than the plant rolled (to the encoder's count)
-        true_x = float(sim._x[0])
-        assert got[-1].pose.pose.position.x < sim._odometry.pose[0]  # the last sample is 20 ms old
-        assert sim._odometry.pose[0] / true_x == pytest.approx(1.01, abs=2e-4)
+        true_x = float(slot.x[0])
+        assert got[-1].pose.pose.position.x < sim.fleet.slots[0].odometry.pose[0]  # the last sample is 20 ms old
+        assert sim.fleet.slots[0].odometry.pose[0] / true_x == pytest.approx(1.01, abs=2e-4)
     finally:
         executor.shutdown()
         probe.destroy_node()
