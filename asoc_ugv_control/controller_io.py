@@ -10,8 +10,10 @@ the counters and message of ``/diagnostics`` (:class:`ControlStats`,
 
 from __future__ import annotations
 
+import array
 import logging
 import math
+import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -33,9 +35,20 @@ from .path_tracker import Event
 from .trajectory import Reference
 from .velocity_command import VelocityCommand, VelocityCommandError
 
-__all__ = ["ControlStats", "PathDeduplicator", "PublisherWatch", "decode_checked", "diagnostics_message",
-           "fill_error", "fill_reference", "incompatible_path_qos", "log_events", "reference_messages",
-           "take_velocity"]
+__all__ = [
+    "ControlStats",
+    "PathDeduplicator",
+    "PublisherWatch",
+    "decode_checked",
+    "diagnostics_message",
+    "fill_error",
+    "fill_reference",
+    "incompatible_path_qos",
+    "log_events",
+    "publish_timed",
+    "reference_messages",
+    "take_velocity",
+]
 
 
 @dataclass
@@ -220,3 +233,23 @@ def log_events(log: Any, events: list[Event], throttle: float) -> None:
             log.warning(ev.text)
         else:
             log.info(ev.text)
+
+
+PUBLISH_BLOCKED = 0.05  # [s] a torque publish longer than this is reported as blocked in the middleware
+
+
+def publish_timed(publisher: Any, msg: Any, tau: np.ndarray, stats: ControlStats, log: Any) -> None:
+    """Publish the torques ``tau`` (2n,) [N m] in ``msg``, timing the write (``stats.publish_max``).
+
+    A write that blocks longer than :data:`PUBLISH_BLOCKED` (Fast DDS, e.g. while a large
+    message is being received) is said in a throttled warning, so that a late command is not
+    taken for a slow control law.
+    """
+    msg.data = array.array("d", np.ascontiguousarray(tau, dtype=np.float64).tobytes())
+    t0 = time.perf_counter()
+    publisher.publish(msg)
+    dt = time.perf_counter() - t0
+    stats.publish_max = max(stats.publish_max, dt)
+    if dt > PUBLISH_BLOCKED:
+        log.warning(f"publishing the torque command blocked {dt * 1e3:.0f} ms in the middleware (DDS write)",
+                    throttle_duration_sec=1.0)

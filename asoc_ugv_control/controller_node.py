@@ -85,7 +85,6 @@ Time
 
 from __future__ import annotations
 
-import array
 import functools
 import logging
 import math
@@ -122,6 +121,7 @@ from .controller_io import (
     fill_reference,
     incompatible_path_qos,
     log_events,
+    publish_timed,
     reference_messages,
     take_velocity,
 )
@@ -149,7 +149,6 @@ from .velocity_command import VelocityCommand, VelocityLimits
 __all__ = ["ControllerConfig", "ControllerNode", "PathDeduplicator", "main"]
 
 CONTROLLER_TYPES = ("inverse_dynamics", "kinematic")
-_PUBLISH_BLOCKED = 0.05  # [s] a torque publish longer than this is reported as blocked in the middleware
 _THROTTLE = 2.0  # [s] between repeats of a warning that would come every tick
 VELOCITY_STATUS = "cmd_vel"  # status while velocity commands drive the vehicle
 
@@ -319,7 +318,9 @@ class ControllerNode(Node):
         self._last_answered_ns = -1
         self._log = functools.partial(log_events, self.get_logger(), throttle=_THROTTLE)  # (any thread)
         # timer mode: paths are decoded and built in a worker thread (see the module docstring)
-        self._builder = None if cfg.lockstep else PathBuilder(self.tracker, lambda: odom_pose(self._odom), self._log)
+        self._velocity_now: np.ndarray | None = None  # inertial velocity of the last valid state (the worker reads it)
+        self._builder = None if cfg.lockstep else PathBuilder(self.tracker, lambda: odom_pose(self._odom), self._log,
+                                                               lambda: self._velocity_now)
         self._stats = ControlStats()
         self.velocity = VelocityCommand(cfg.velocity_limits())
         self._now_ns = 0  # [ns] the last control time
@@ -469,6 +470,7 @@ class ControllerNode(Node):
         self._now_ns = now_ns
         timeout = None if self.config.lockstep else self.config.odom_timeout
         state = read_state(self._odom, self._joints, self._joint_map, now_ns, timeout)
+        self._velocity_now = None if isinstance(state, NoState) else state.velocity.copy()
         if isinstance(state, NoState):
             self.monitor.observe(now_ns, None, None, resets=self._resets)
             self._stats.stale_ticks += 1
@@ -564,18 +566,7 @@ class ControllerNode(Node):
         self.action.observe(out, self.tracker.stopped(self._now_ns))
 
     def _publish_torque(self, tau: np.ndarray) -> None:
-        self._cmd_msg.data = array.array("d", np.ascontiguousarray(tau, dtype=np.float64).tobytes())
-        t0 = time.perf_counter()
-        self._pub_cmd.publish(self._cmd_msg)
-        dt = time.perf_counter() - t0
-        self._stats.publish_max = max(self._stats.publish_max, dt)
-        if dt > _PUBLISH_BLOCKED:
-            # The write itself blocked (Fast DDS, e.g. while a large message is being received):
-            # say so, so that a late command is not taken for a slow control law.
-            self.get_logger().warning(
-                f"publishing the torque command blocked {dt * 1e3:.0f} ms in the middleware (DDS write)",
-                throttle_duration_sec=1.0,
-            )
+        publish_timed(self._pub_cmd, self._cmd_msg, tau, self._stats, self.get_logger())
 
     def _on_diagnostics(self) -> None:
         for text in self._watch.check():

@@ -609,14 +609,19 @@ class PathBuilder:
         ``() -> ndarray (3,) or None``: the vehicle's latest pose, read when a build begins.
     log : callable
         ``(events) -> None``: emits log lines (from the worker thread too).
+    latest_velocity : callable, optional
+        ``() -> ndarray (3,) or None``: the vehicle's latest inertial velocity, read with the pose,
+        so that a path taken at speed starts from it (as in lock-step).
     """
 
     def __init__(self, tracker: PathTracker, latest_pose: Callable[[], np.ndarray | None],
-                 log: Callable[[list[Event]], None]) -> None:
+                 log: Callable[[list[Event]], None],
+                 latest_velocity: Callable[[], np.ndarray | None] | None = None) -> None:
         self.tracker = tracker
         self.executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="path_builder")
         self.paths = 0  # paths decoded and accepted (counted on the worker thread only)
         self._latest_pose = latest_pose
+        self._latest_velocity = latest_velocity
         self._log = log
         self._future: Future[PreparedPath] | None = None
         self._seq = 0
@@ -668,9 +673,11 @@ class PathBuilder:
         if seq != self._seq:  # a newer path is queued: its future replaced this one, never taken
             return prepared
         pose = self._latest_pose()
+        velocity = self._latest_velocity() if self._latest_velocity is not None else None
         if pose is not None:
             try:
-                prepared.trajectory, events = self.tracker.build(prepared.poses, prepared.stamps, pose)  # type: ignore[arg-type]
+                prepared.trajectory, events = self.tracker.build(
+                    prepared.poses, prepared.stamps, pose, velocity)  # type: ignore[arg-type]
             except TrajectoryError as exc:
                 events = [Event(logging.ERROR, f"path rejected: {exc}")]
                 prepared.why = str(exc)

@@ -331,9 +331,9 @@ def test_timer_mode_builds_paths_in_a_worker_and_the_latest_wins(context: Contex
         built_on: list[tuple[str, int]] = []
         make = ctl.tracker.build
 
-        def spy(poses: np.ndarray, stamps: np.ndarray, pose: np.ndarray) -> Any:
+        def spy(poses: np.ndarray, stamps: np.ndarray, pose: np.ndarray, *rest: Any) -> Any:
             built_on.append((threading.current_thread().name, poses.shape[0]))
-            return make(poses, stamps, pose)
+            return make(poses, stamps, pose, *rest)
 
         ctl.tracker.build = spy  # type: ignore[method-assign]
         t_ns = 5_000_000_000

@@ -256,9 +256,9 @@ def test_a_path_superseded_before_it_is_built_is_dropped() -> None:
     built: list[tuple[str, int]] = []
     build = tracker.build
 
-    def spy(poses: np.ndarray, stamps: np.ndarray, pose: np.ndarray) -> Any:
+    def spy(poses: np.ndarray, stamps: np.ndarray, pose: np.ndarray, *rest: Any) -> Any:
         built.append((threading.current_thread().name, poses.shape[0]))
-        return build(poses, stamps, pose)
+        return build(poses, stamps, pose, *rest)
 
     tracker.build = spy  # type: ignore[method-assign]
     try:
@@ -285,6 +285,27 @@ def test_a_path_superseded_before_it_is_built_is_dropped() -> None:
         assert out.statuses == ["tracking"]
         assert len(tracker.trajectory) == 7
         assert len(built) == 1  # installed as built
+    finally:
+        builder.shutdown()
+
+
+def test_the_worker_starts_a_path_from_the_vehicles_velocity() -> None:
+    # Timer mode, as lock-step: a path taken at speed starts its reference at the vehicle's velocity
+    # (here 0.8 m/s along +y, across a path along +x), not from rest.
+    tracker = PathTracker(TrackerConfig())
+    moving = np.array((0.0, 0.8, 0.0))  # [m/s, m/s, rad/s]
+    builder = PathBuilder(tracker, AT_START.copy, lambda events: None, moving.copy)
+    try:
+        builder.submit(lambda: _line(11))
+        builder.future.result(timeout=30.0)  # type: ignore[union-attr]
+        ready = builder.take()
+        assert ready is not None and ready.trajectory is not None
+        np.testing.assert_allclose(ready.trajectory.sample(0.0).velocity, moving, atol=1e-12)
+        still = PathBuilder(tracker, AT_START.copy, lambda events: None)  # no velocity known: from rest
+        still.submit(lambda: _line(11))
+        still.future.result(timeout=30.0)  # type: ignore[union-attr]
+        np.testing.assert_allclose(still.take().trajectory.sample(0.0).velocity, 0.0, atol=1e-12)  # type: ignore[union-attr]
+        still.shutdown()
     finally:
         builder.shutdown()
 
