@@ -576,7 +576,9 @@ class ControllerNode(Node):
         stats = self._stats.values()
         values = {"status": current, "controller_type": self.config.controller_type, "ticks": stats.pop("ticks"),
                   "stale_ticks": stats.pop("stale_ticks"), "saturation_count": self.controller.saturation_count,
-                  **stats, "paths": paths}  # (in this order)
+                  **stats, "paths": paths,  # (in this order)
+                  # the uniform time scale of the path being tracked (> 1: slowed to the limits)
+                  "time_scale": self.tracker.trajectory.time_scale if self.tracker.trajectory is not None else 1.0}
         self._pub_diag.publish(diagnostics_message(f"{self.get_name()}: control", current, values,
                                                    self.get_clock().now().to_msg()))
 

@@ -13,9 +13,10 @@ from typing import Any
 
 import numpy as np
 from conftest import CONFIG, Processes, executable
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Vector3Stamped
 from nav_msgs.msg import Odometry, Path
-from reliability_common import LATCHED, Probe, make_path, probe, wait
+from reliability_common import LATCHED, Probe, diagnostic_values, make_path, probe, wait
 from std_msgs.msg import String
 
 from asoc_ugv_sim.conversions import quaternion_to_yaw
@@ -62,6 +63,7 @@ def _run(processes: Processes, pr: Probe) -> None:
     odom = pr.record(Odometry, "/odom", keep=_odom)
     err = pr.record(Vector3Stamped, "/controller/tracking_error", keep=_error)
     status = pr.record(String, "/controller/status", LATCHED, keep=lambda m: m.data)
+    diag = pr.record(DiagnosticArray, "/diagnostics", keep=lambda m: diagnostic_values(m, "control"))
     pub = pr.publisher(Path, "/path", LATCHED)
     assert wait(lambda: status.messages and status.messages[-1] == "idle" and odom.messages, START), \
         processes.dump_logs()
@@ -93,6 +95,9 @@ def _run(processes: Processes, pr: Probe) -> None:
     assert wait(lambda: "time-scaled x" in processes.log(log), 60.0), processes.dump_logs()
     factor = float(re.search(r"time-scaled x([0-9.]+) to the limits", processes.log(log)).group(1))  # type: ignore[union-attr]
     assert factor >= 20.0  # 100 m/s to max_speed 5 m/s
+    # ... and /diagnostics carries the factor of the path being tracked (1 s period, steady clock)
+    assert wait(lambda: any(d is not None and abs(float(d["time_scale"]) - factor) < 0.01 for d in diag.messages),
+                10.0), diag.messages[-3:]
     _check_circle_and_switch(odom.messages, err.messages, lateness)
 
 
