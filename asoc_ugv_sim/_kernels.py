@@ -66,112 +66,120 @@ def _solve3_sym(a00, a01, a02, a11, a12, a22, b0, b1, b2, out):
     out[2] = (c02 * b0 + c12 * b1 + c22 * b2) * inv_det
 
 
+@njit(inline="always")
+def _constants(prm):
+    """Unpack ``prm`` with the caster inertia ``N = diag(n1, n2)`` seen through ``q_i`` (module docstring)."""
+    m = prm[2]
+    j_c = prm[3]
+    b = prm[4]
+    l_s = prm[5]
+    r = prm[7]
+    j_w = prm[8]
+    n1 = m + 2.0 * j_w / (r * r)
+    n2 = j_c + m * b * b + j_w * l_s * l_s / (2.0 * r * r)
+    return prm[0], prm[1], m, b, l_s, prm[6], r, prm[9], n1, n2
+
+
+@njit(inline="always")
+def _caster_rows(cph, sph, px, py, alpha_i, vel, l_o):
+    """One caster's ``H_i`` rows, ``q_i = H_i Xdot`` and the lever terms of ``Hdot_i Xdot``.
+
+    Returns ``(rpx, rpy)`` (the mounting point rotated to the world frame [m]), ``(ca, sa)``
+    (cos, sin of ``alpha_i``), ``h = (h10, h11, h12, h20, h21, h22)`` (eq. (3), note 1),
+    ``u`` [m/s], ``ad`` [rad/s] (``q_i``) and ``(c1p, c2p)`` (``c1^T R p_i``, ``c2^T R p_i`` [m],
+    eq. (17)). Inlined, so the kernels that share it keep their single loop.
+    """
+    rpx = cph * px - sph * py
+    rpy = sph * px + cph * py
+    ca = math.cos(alpha_i)
+    sa = math.sin(alpha_i)
+    # H_i rows: c1^T G_i and c2^T G_i / L_O, with G_i = [I, J R p_i] (eq. (3), note 1)
+    h10 = ca
+    h11 = sa
+    h12 = rpx * sa - rpy * ca
+    h20 = -sa / l_o
+    h21 = ca / l_o
+    h22 = (rpx * ca + rpy * sa) / l_o
+    u = h10 * vel[0] + h11 * vel[1] + h12 * vel[2]
+    ad = h20 * vel[0] + h21 * vel[1] + h22 * vel[2]
+    c1p = ca * rpx + sa * rpy
+    c2p = ca * rpy - sa * rpx
+    return rpx, rpy, ca, sa, (h10, h11, h12, h20, h21, h22), u, ad, c1p, c2p
+
+
+@njit(inline="always")
+def _add_caster(system, h, u, ad, c1p, c2p, w, f1, f2, m, b, l_o, n1, n2, exact):
+    """Add one caster to eq. (24): ``H_i^T N H_i`` to ``Mbar``, ``H_i^T s_i`` to the right-hand side.
+
+    ``system`` is ``(a00, a01, a02, a11, a12, a22, b0, b1, b2)`` (``Mbar`` upper triangle, right-hand
+    side); ``f1``, ``f2`` are the generalized forces of the wheel torques on ``q_i`` (``W^T k tau_i / r``).
+    Returns the updated tuple.
+    """
+    a00, a01, a02, a11, a12, a22, b0, b1, b2 = system
+    h10, h11, h12, h20, h21, h22 = h
+    w2 = w * w
+    # Hdot_i Xdot = (Edot G + E Gdot) Xdot, eq. (17)
+    cu = l_o * ad * ad - w2 * c1p
+    ca_ = -(ad * u + w2 * c2p) / l_o
+    s1 = f1 - n1 * cu
+    s2 = f2 - n2 * ca_
+    if exact:
+        # rotating-frame terms dropped by eqs. (6)-(7), docs/model.md "Two variants"
+        s1 += m * b * ad * ad
+        s2 -= m * b * ad * u
+    return (
+        a00 + (n1 * h10 * h10 + n2 * h20 * h20),
+        a01 + (n1 * h10 * h11 + n2 * h20 * h21),
+        a02 + (n1 * h10 * h12 + n2 * h20 * h22),
+        a11 + (n1 * h11 * h11 + n2 * h21 * h21),
+        a12 + (n1 * h11 * h12 + n2 * h21 * h22),
+        a22 + (n1 * h12 * h12 + n2 * h22 * h22),
+        b0 + (h10 * s1 + h20 * s2),
+        b1 + (h11 * s1 + h21 * s2),
+        b2 + (h12 * s1 + h22 * s2),
+    )
+
+
 @njit(**_OPTS)
-def forward(phi, vel, alpha, tau, prm, pts, exact, acc, alpha_dot, omega):  # noqa: PLR0915 (eq. (24) unrolled in one kernel: no calls in the hot loop)
+def forward(phi, vel, alpha, tau, prm, pts, exact, acc, alpha_dot, omega):
     """Forward dynamics, eq. (24): body acceleration ``acc`` (3,) under wheel torques ``tau`` (2n,).
 
     Also writes ``alpha_dot`` (n,) [rad/s] and the wheel speeds ``omega`` (2n,) [rad/s]
     (eqs. (1)-(5)). ``exact`` selects the exact model (with ``g_i``) over the paper's.
     """
-    m_u = prm[0]
-    j_body = prm[1]
-    m = prm[2]
-    j_c = prm[3]
-    b = prm[4]
-    l_s = prm[5]
-    l_o = prm[6]
-    r = prm[7]
-    j_w = prm[8]
-    k = prm[9]
-    n1 = m + 2.0 * j_w / (r * r)
-    n2 = j_c + m * b * b + j_w * l_s * l_s / (2.0 * r * r)
+    m_u, j_body, m, b, l_s, l_o, r, k, n1, n2 = _constants(prm)
     gain = k / r
     half = 0.5 * l_s
     cph = math.cos(phi)
     sph = math.sin(phi)
-    vx = vel[0]
-    vy = vel[1]
-    w = vel[2]
-    w2 = w * w
-    a00 = m_u
-    a11 = m_u
-    a22 = j_body
-    a01 = 0.0
-    a02 = 0.0
-    a12 = 0.0
-    b0 = 0.0
-    b1 = 0.0
-    b2 = 0.0
+    system = (m_u, 0.0, 0.0, m_u, 0.0, j_body, 0.0, 0.0, 0.0)
     for i in range(alpha.shape[0]):
-        rpx = cph * pts[i, 0] - sph * pts[i, 1]
-        rpy = sph * pts[i, 0] + cph * pts[i, 1]
-        ca = math.cos(alpha[i])
-        sa = math.sin(alpha[i])
-        # H_i rows: c1^T G_i and c2^T G_i / L_O, with G_i = [I, J R p_i] (eq. (3), note 1)
-        h10 = ca
-        h11 = sa
-        h12 = rpx * sa - rpy * ca
-        h20 = -sa / l_o
-        h21 = ca / l_o
-        h22 = (rpx * ca + rpy * sa) / l_o
-        u = h10 * vx + h11 * vy + h12 * w
-        ad = h20 * vx + h21 * vy + h22 * w
-        # Hdot_i Xdot = (Edot G + E Gdot) Xdot, eq. (17)
-        c1p = ca * rpx + sa * rpy
-        c2p = ca * rpy - sa * rpx
-        cu = l_o * ad * ad - w2 * c1p
-        ca_ = -(ad * u + w2 * c2p) / l_o
+        _, _, _, _, h, u, ad, c1p, c2p = _caster_rows(cph, sph, pts[i, 0], pts[i, 1], alpha[i], vel, l_o)
         # W^T k tau_i / r: generalized forces of the two wheel torques on q_i
         tr = tau[2 * i]
         tl = tau[2 * i + 1]
-        s1 = gain * (tr + tl) - n1 * cu
-        s2 = gain * half * (tr - tl) - n2 * ca_
-        if exact:
-            # rotating-frame terms dropped by eqs. (6)-(7), docs/model.md "Two variants"
-            s1 += m * b * ad * ad
-            s2 -= m * b * ad * u
-        a00 += n1 * h10 * h10 + n2 * h20 * h20
-        a01 += n1 * h10 * h11 + n2 * h20 * h21
-        a02 += n1 * h10 * h12 + n2 * h20 * h22
-        a11 += n1 * h11 * h11 + n2 * h21 * h21
-        a12 += n1 * h11 * h12 + n2 * h21 * h22
-        a22 += n1 * h12 * h12 + n2 * h22 * h22
-        b0 += h10 * s1 + h20 * s2
-        b1 += h11 * s1 + h21 * s2
-        b2 += h12 * s1 + h22 * s2
+        system = _add_caster(system, h, u, ad, c1p, c2p, vel[2], gain * (tr + tl), gain * half * (tr - tl),
+                             m, b, l_o, n1, n2, exact)
         alpha_dot[i] = ad
         omega[2 * i] = (u + half * ad) / r
         omega[2 * i + 1] = (u - half * ad) / r
+    a00, a01, a02, a11, a12, a22, b0, b1, b2 = system
     _solve3_sym(a00, a01, a02, a11, a12, a22, b0, b1, b2, acc)
 
 
 @njit(**_OPTS)
-def inverse(phi, vel, alpha, acc, prm, pts, exact, tau):  # noqa: PLR0915 (eqs. (27)-(31) unrolled in one kernel)
+def inverse(phi, vel, alpha, acc, prm, pts, exact, tau):
     """Inverse dynamics, eqs. (29)-(31): wheel torques ``tau`` (2n,) that give ``acc`` (3,).
 
     The body force is split over the casters by ``G# = G (G^T G)^-1`` (eq. (27)):
     ``F_i = G_i (G^T G)^-1 M acc``. Per caster, eq. (28) and (22) then read
     ``tau_i = (r / k) S_i [N qdot_i + g_i + diag(1, L_O) T_i^T F_i]``.
     """
-    m_u = prm[0]
-    j_body = prm[1]
-    m = prm[2]
-    j_c = prm[3]
-    b = prm[4]
-    l_s = prm[5]
-    l_o = prm[6]
-    r = prm[7]
-    j_w = prm[8]
-    k = prm[9]
-    n1 = m + 2.0 * j_w / (r * r)
-    n2 = j_c + m * b * b + j_w * l_s * l_s / (2.0 * r * r)
+    m_u, j_body, m, b, l_s, l_o, r, k, n1, n2 = _constants(prm)
     scale = r / k
     cph = math.cos(phi)
     sph = math.sin(phi)
-    vx = vel[0]
-    vy = vel[1]
-    w = vel[2]
-    w2 = w * w
+    w2 = vel[2] * vel[2]
     n = alpha.shape[0]
     # G^T G = [[n, 0, -sum Rp_y], [0, n, sum Rp_x], [., ., sum |p|^2]]
     sx = 0.0
@@ -186,20 +194,8 @@ def inverse(phi, vel, alpha, acc, prm, pts, exact, tau):  # noqa: PLR0915 (eqs. 
     y = np.empty(3)
     _solve3_sym(float(n), 0.0, -sy, float(n), sx, sq, m_u * acc[0], m_u * acc[1], j_body * acc[2], y)
     for i in range(n):
-        rpx = cph * pts[i, 0] - sph * pts[i, 1]
-        rpy = sph * pts[i, 0] + cph * pts[i, 1]
-        ca = math.cos(alpha[i])
-        sa = math.sin(alpha[i])
-        h10 = ca
-        h11 = sa
-        h12 = rpx * sa - rpy * ca
-        h20 = -sa / l_o
-        h21 = ca / l_o
-        h22 = (rpx * ca + rpy * sa) / l_o
-        u = h10 * vx + h11 * vy + h12 * w
-        ad = h20 * vx + h21 * vy + h22 * w
-        c1p = ca * rpx + sa * rpy
-        c2p = ca * rpy - sa * rpx
+        rpx, rpy, ca, sa, h, u, ad, c1p, c2p = _caster_rows(cph, sph, pts[i, 0], pts[i, 1], alpha[i], vel, l_o)
+        h10, h11, h12, h20, h21, h22 = h
         qd1 = h10 * acc[0] + h11 * acc[1] + h12 * acc[2] + l_o * ad * ad - w2 * c1p
         qd2 = h20 * acc[0] + h21 * acc[1] + h22 * acc[2] - (ad * u + w2 * c2p) / l_o
         fx = y[0] - y[2] * rpy
@@ -275,17 +271,7 @@ def rk4_steps_batch(xs, taus, dt, steps, prm, pts, exact):
 @njit(**_OPTS)
 def kinetic_energy(phi, vel, alpha, prm, pts):
     """Kinetic energy [J]: body plus sum over casters of q_i^T N q_i / 2."""
-    m_u = prm[0]
-    j_body = prm[1]
-    m = prm[2]
-    j_c = prm[3]
-    b = prm[4]
-    l_s = prm[5]
-    l_o = prm[6]
-    r = prm[7]
-    j_w = prm[8]
-    n1 = m + 2.0 * j_w / (r * r)
-    n2 = j_c + m * b * b + j_w * l_s * l_s / (2.0 * r * r)
+    m_u, j_body, _, _, _, l_o, _, _, n1, n2 = _constants(prm)
     cph = math.cos(phi)
     sph = math.sin(phi)
     e = 0.5 * (m_u * (vel[0] * vel[0] + vel[1] * vel[1]) + j_body * vel[2] * vel[2])
@@ -301,7 +287,7 @@ def kinetic_energy(phi, vel, alpha, prm, pts):
 
 
 @njit(**_OPTS)
-def torque_map(phi, vel, alpha, prm, pts, exact, amat, c):  # noqa: PLR0915 (eq. (24) unrolled, as in forward)
+def torque_map(phi, vel, alpha, prm, pts, exact, amat, c):
     """The affine torque-to-acceleration map of eq. (24): ``Xddot = amat tau + c``.
 
     Writes ``amat`` (3, 2n) [1/(kg m) and 1/(kg m^2)] and ``c`` (3,) (the body
@@ -311,67 +297,19 @@ def torque_map(phi, vel, alpha, prm, pts, exact, amat, c):  # noqa: PLR0915 (eq.
     ``-(L_S/2)``, where ``h1_i``, ``h2_i`` are the rows of ``H_i``; ``c`` is computed by
     the very operations of :func:`forward` with ``tau = 0``.
     """
-    m_u = prm[0]
-    j_body = prm[1]
-    m = prm[2]
-    j_c = prm[3]
-    b = prm[4]
-    l_s = prm[5]
-    l_o = prm[6]
-    r = prm[7]
-    j_w = prm[8]
-    k = prm[9]
-    n1 = m + 2.0 * j_w / (r * r)
-    n2 = j_c + m * b * b + j_w * l_s * l_s / (2.0 * r * r)
+    m_u, j_body, m, b, l_s, l_o, r, k, n1, n2 = _constants(prm)
     gain = k / r
     half = 0.5 * l_s
     cph = math.cos(phi)
     sph = math.sin(phi)
-    vx = vel[0]
-    vy = vel[1]
-    w = vel[2]
-    w2 = w * w
-    a00 = m_u
-    a11 = m_u
-    a22 = j_body
-    a01 = 0.0
-    a02 = 0.0
-    a12 = 0.0
-    b0 = 0.0
-    b1 = 0.0
-    b2 = 0.0
+    system = (m_u, 0.0, 0.0, m_u, 0.0, j_body, 0.0, 0.0, 0.0)
     n = alpha.shape[0]
     for i in range(n):
-        rpx = cph * pts[i, 0] - sph * pts[i, 1]
-        rpy = sph * pts[i, 0] + cph * pts[i, 1]
-        ca = math.cos(alpha[i])
-        sa = math.sin(alpha[i])
-        h10 = ca
-        h11 = sa
-        h12 = rpx * sa - rpy * ca
-        h20 = -sa / l_o
-        h21 = ca / l_o
-        h22 = (rpx * ca + rpy * sa) / l_o
-        u = h10 * vx + h11 * vy + h12 * w
-        ad = h20 * vx + h21 * vy + h22 * w
-        c1p = ca * rpx + sa * rpy
-        c2p = ca * rpy - sa * rpx
-        cu = l_o * ad * ad - w2 * c1p
-        ca_ = -(ad * u + w2 * c2p) / l_o
-        s1 = gain * 0.0 - n1 * cu  # as forward() with tau = 0, bit for bit
-        s2 = gain * half * 0.0 - n2 * ca_
-        if exact:
-            s1 += m * b * ad * ad
-            s2 -= m * b * ad * u
-        a00 += n1 * h10 * h10 + n2 * h20 * h20
-        a01 += n1 * h10 * h11 + n2 * h20 * h21
-        a02 += n1 * h10 * h12 + n2 * h20 * h22
-        a11 += n1 * h11 * h11 + n2 * h21 * h21
-        a12 += n1 * h11 * h12 + n2 * h21 * h22
-        a22 += n1 * h12 * h12 + n2 * h22 * h22
-        b0 += h10 * s1 + h20 * s2
-        b1 += h11 * s1 + h21 * s2
-        b2 += h12 * s1 + h22 * s2
+        _, _, _, _, h, u, ad, c1p, c2p = _caster_rows(cph, sph, pts[i, 0], pts[i, 1], alpha[i], vel, l_o)
+        # as forward() with tau = 0, bit for bit
+        system = _add_caster(system, h, u, ad, c1p, c2p, vel[2], gain * 0.0, gain * half * 0.0,
+                             m, b, l_o, n1, n2, exact)
+        h10, h11, h12, h20, h21, h22 = h
         # generalized forces of a unit torque on the right (+) and left (-) wheel
         amat[0, 2 * i] = gain * (h10 + half * h20)
         amat[1, 2 * i] = gain * (h11 + half * h21)
@@ -379,6 +317,7 @@ def torque_map(phi, vel, alpha, prm, pts, exact, amat, c):  # noqa: PLR0915 (eq.
         amat[0, 2 * i + 1] = gain * (h10 - half * h20)
         amat[1, 2 * i + 1] = gain * (h11 - half * h21)
         amat[2, 2 * i + 1] = gain * (h12 - half * h22)
+    a00, a01, a02, a11, a12, a22, b0, b1, b2 = system
     _solve3_sym(a00, a01, a02, a11, a12, a22, b0, b1, b2, c)
     col = np.empty(3)
     for j in range(2 * n):
