@@ -42,7 +42,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from asoc_ugv_sim._kernels import _solve3_sym
+from asoc_ugv_sim._kernels import _add_gram3, _solve3_sym
 
 __all__ = ["PENALTY", "bounded", "min_norm"]
 
@@ -58,22 +58,10 @@ _MAX_ITER_PER_TORQUE = 8  # active-set iterations allowed per torque (it needs a
 def min_norm(amat, rhs, tau):
     """Minimum-norm torques ``tau`` (m,) with ``amat tau = rhs``: ``A^T (A A^T)^-1 rhs``."""
     m = amat.shape[1]
-    s00 = 0.0
-    s01 = 0.0
-    s02 = 0.0
-    s11 = 0.0
-    s12 = 0.0
-    s22 = 0.0
+    gram = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     for j in range(m):
-        a0 = amat[0, j]
-        a1 = amat[1, j]
-        a2 = amat[2, j]
-        s00 += a0 * a0
-        s01 += a0 * a1
-        s02 += a0 * a2
-        s11 += a1 * a1
-        s12 += a1 * a2
-        s22 += a2 * a2
+        gram = _add_gram3(gram, amat[0, j], amat[1, j], amat[2, j])
+    s00, s01, s02, s11, s12, s22 = gram
     y = np.empty(3)
     _solve3_sym(s00, s01, s02, s11, s12, s22, rhs[0], rhs[1], rhs[2], y)
     for j in range(m):
@@ -102,12 +90,7 @@ def _chol3(s00, s01, s02, s11, s12, s22, r0, r1, r2, y):
 def _subproblem(amat, rhs, tau, state, reg0, reg2, y):
     """Solve for the free torques (``state == 0``) with the bound ones held; writes ``y`` (3,), returns the pivot."""
     m = amat.shape[1]
-    s00 = reg0
-    s01 = 0.0
-    s02 = 0.0
-    s11 = reg0
-    s12 = 0.0
-    s22 = reg2
+    gram = (reg0, 0.0, 0.0, reg0, 0.0, reg2)
     r0 = rhs[0]
     r1 = rhs[1]
     r2 = rhs[2]
@@ -116,16 +99,12 @@ def _subproblem(amat, rhs, tau, state, reg0, reg2, y):
         a1 = amat[1, j]
         a2 = amat[2, j]
         if state[j] == 0:
-            s00 += a0 * a0
-            s01 += a0 * a1
-            s02 += a0 * a2
-            s11 += a1 * a1
-            s12 += a1 * a2
-            s22 += a2 * a2
+            gram = _add_gram3(gram, a0, a1, a2)
         else:
             r0 -= a0 * tau[j]
             r1 -= a1 * tau[j]
             r2 -= a2 * tau[j]
+    s00, s01, s02, s11, s12, s22 = gram
     return _chol3(s00, s01, s02, s11, s12, s22, r0, r1, r2, y)
 
 

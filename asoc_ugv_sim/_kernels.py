@@ -67,6 +67,16 @@ def _solve3_sym(a00, a01, a02, a11, a12, a22, b0, b1, b2, out):
 
 
 @njit(inline="always")
+def _add_gram3(s, a0, a1, a2):
+    """Add ``a a^T`` (``a = (a0, a1, a2)``) to the upper triangle ``s = (s00, s01, s02, s11, s12, s22)``.
+
+    The accumulation of a 3x3 normal-equation matrix, one column at a time; returns the new tuple.
+    """
+    s00, s01, s02, s11, s12, s22 = s
+    return s00 + a0 * a0, s01 + a0 * a1, s02 + a0 * a2, s11 + a1 * a1, s12 + a1 * a2, s22 + a2 * a2
+
+
+@njit(inline="always")
 def _constants(prm):
     """Unpack ``prm`` with the caster inertia ``N = diag(n1, n2)`` seen through ``q_i`` (module docstring)."""
     m = prm[2]

@@ -24,7 +24,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ._kernels import _solve3_sym, wrap_angle_kernel
+from ._kernels import _add_gram3, _solve3_sym, wrap_angle_kernel
 from .params import VehicleParams
 
 __all__ = ["WheelOdometry", "wrap_angle_kernel"]
@@ -137,7 +137,7 @@ def _odometry_step(pose, vel, dtheta, sw0, sw1, dt, px, py, r, hl):  # noqa: ANN
     ``hl`` is (L_S / 2) / L_O. The normal equations ``(A G)^T (A G) v = (A G)^T omega`` (eq. (5))
     are accumulated caster by caster and solved as a 3x3 SPD system.
     """
-    a00 = a01 = a02 = a11 = a12 = a22 = 0.0
+    gram = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     b0 = b1 = b2 = 0.0
     for i in range(px.shape[0]):
         beta = sw0[i] + 0.5 * wrap_angle_kernel(sw1[i] - sw0[i])  # mid swivel angle [rad]
@@ -151,15 +151,11 @@ def _odometry_step(pose, vel, dtheta, sw0, sw1, dt, px, py, r, hl):  # noqa: ANN
             m1 = (s + sign * hl * c) / r
             m2 = (u_w + sign * hl * a_w) / r
             w = dtheta[2 * i + side] / dt  # mean wheel speed [rad/s]
-            a00 += m0 * m0
-            a01 += m0 * m1
-            a02 += m0 * m2
-            a11 += m1 * m1
-            a12 += m1 * m2
-            a22 += m2 * m2
+            gram = _add_gram3(gram, m0, m1, m2)
             b0 += m0 * w
             b1 += m1 * w
             b2 += m2 * w
+    a00, a01, a02, a11, a12, a22 = gram
     _solve3_sym(a00, a01, a02, a11, a12, a22, b0, b1, b2, vel)  # normal equations, SPD
     vx = vel[0]
     vy = vel[1]
