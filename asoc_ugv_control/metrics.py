@@ -45,6 +45,7 @@ than ``corner_angle / corner_window`` are not corners.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -54,6 +55,7 @@ __all__ = [
     "MetricsError",
     "corner_times_from_points",
     "detect_corners",
+    "jsonable",
     "path_corners",
     "tracking_metrics",
 ]
@@ -65,6 +67,20 @@ _MIN_SAMPLES = 2  # a difference (a speed, a corner's window) needs two samples
 
 class MetricsError(ValueError):
     """The arrays given to a metric have inconsistent shapes or are empty."""
+
+
+def jsonable(value: Any) -> Any:
+    """``value`` (metrics, nested in dicts, lists and tuples) for JSON: non-finite floats become ``None``.
+
+    A metric that could not be measured is NaN (e.g. a speed never regained); JSON has no NaN.
+    """
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    return value
 
 
 def _series(name: str, a: np.ndarray | None, n: int, width: int | None) -> np.ndarray | None:

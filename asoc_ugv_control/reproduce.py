@@ -38,10 +38,10 @@ from typing import Any
 import numpy as np
 
 from asoc_ugv_sim.model import AsocModel
-from asoc_ugv_sim.params import ParameterError, VehicleParams, load_vehicle_params
+from asoc_ugv_sim.params import VehicleParams, add_vehicle_argument, vehicle_or_report
 
 from .controllers import InverseDynamicsController, KinematicController
-from .metrics import tracking_metrics
+from .metrics import jsonable, tracking_metrics
 from .shapes import make_path
 from .trajectory import Trajectory
 
@@ -387,16 +387,6 @@ def format_table(rows: list[Row], *, paper_values: bool = True) -> str:
     return "\n".join(out)
 
 
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    return value
-
-
 def _default_gains(params: VehicleParams) -> dict[str, dict[str, Any]]:
     """The gains the study's controllers run with (their defaults), read back from instances."""
     ident = InverseDynamicsController(AsocModel(params, "exact"))
@@ -439,7 +429,7 @@ def write_json(path: Path, rows: list[Row], params: VehicleParams, *, quick: boo
         ],
         "elapsed_s": elapsed_s,
     }
-    path.write_text(json.dumps(_jsonable(doc), indent=2) + "\n", encoding="utf-8")
+    path.write_text(json.dumps(jsonable(doc), indent=2) + "\n", encoding="utf-8")
 
 
 def _find(rows: list[Row], scenario: str, corner: str, plant: str, controller: str) -> ClosedLoopRun:
@@ -533,7 +523,7 @@ def write_plots(out: Path, rows: list[Row]) -> list[Path]:  # noqa: PLR0915 (one
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="reproduce", description=__doc__.split("\n\n")[0])
     p.add_argument("--out", type=Path, default=Path("out/reproduce"), help="output directory (default out/reproduce)")
-    p.add_argument("--params", type=Path, help="ROS 2 params YAML with a 'vehicle' block (default: Table II)")
+    add_vehicle_argument(p)
     p.add_argument("--quick", action="store_true", help="shorter trajectories, no servo sweep (for tests)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     return p
@@ -542,10 +532,8 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Console script ``reproduce``."""
     args = _parser().parse_args(argv)
-    try:
-        params = load_vehicle_params(args.params) if args.params else VehicleParams.table2()
-    except ParameterError as exc:
-        print(f"reproduce: {exc}", file=sys.stderr)
+    params = vehicle_or_report(args.params, "reproduce")
+    if params is None:
         return 2
     try:
         args.out.mkdir(parents=True, exist_ok=True)

@@ -41,8 +41,9 @@ from typing import Any
 
 import numpy as np
 
-from asoc_ugv_sim.params import ParameterError, VehicleParams, load_vehicle_params
+from asoc_ugv_sim.params import ParameterError, VehicleParams, add_vehicle_argument, vehicle_from_arg
 
+from .metrics import jsonable
 from .sweep_plan import (
     DISTRIBUTIONS,
     METRICS,
@@ -87,7 +88,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--corner", choices=("blend", "impulse"), default="blend", help="corner handling")
     p.add_argument("--max-accel", type=float, default=3.0, help="blend: acceleration of corner ramps [m/s^2]")
     p.add_argument("--heading", type=float, default=0.0, help="vehicle heading along the path [rad]")
-    p.add_argument("--params", type=Path, default=None, help="ROS 2 params YAML with the vehicle (default Table II)")
+    add_vehicle_argument(p)
     p.add_argument("--out", type=Path, required=True, help="output directory")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="an existing Dask scheduler (tcp://host:port)")
     p.add_argument("--workers", type=int, default=None, help="embedded cluster: worker processes (default: CPUs, "
@@ -209,16 +210,6 @@ def _versions() -> dict[str, str]:
     return out
 
 
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    return value
-
-
 # -- plots -------------------------------------------------------------------------------------
 
 
@@ -321,7 +312,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     args = _parser().parse_args(argv)
     try:
-        nominal = load_vehicle_params(args.params) if args.params else VehicleParams.table2()
+        nominal = vehicle_from_arg(args.params)
         grid, mc, runs = plan(args, nominal)
     except (SweepError, ParameterError) as exc:
         return _fail(str(exc))
@@ -360,7 +351,7 @@ def main(argv: list[str] | None = None) -> int:
         "elapsed_s": elapsed,
         **summary,
     }
-    (args.out / "summary.json").write_text(json.dumps(_jsonable(doc), indent=2) + "\n", encoding="utf-8")
+    (args.out / "summary.json").write_text(json.dumps(jsonable(doc), indent=2) + "\n", encoding="utf-8")
     written = [] if args.no_plots else write_plots(args.out, grid, summary, rows)
     rms = summary["metrics"]["rms_position_error_mm"]
     print(f"sweep: {summary['completed']}/{len(runs)} runs completed in {elapsed:.1f} s; RMS position error "

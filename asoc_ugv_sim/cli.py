@@ -9,19 +9,18 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 import numpy as np
 
 from .model import AsocModel
-from .params import ParameterError, VehicleParams, load_vehicle_params
+from .params import add_vehicle_argument, vehicle_or_report
 
 __all__ = ["main"]
 
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="simulate", description=__doc__.split("\n\n")[0])
-    p.add_argument("--params", type=Path, help="ROS 2 params YAML with a 'vehicle' block (default: Table II)")
+    add_vehicle_argument(p)
     p.add_argument("--model", choices=("exact", "paper"), default="exact", help="dynamics variant")
     p.add_argument("--dt", type=float, default=1e-3, help="integration step [s]")
     p.add_argument("--drive-time", type=float, default=1.0, help="time with torque applied [s]")
@@ -34,10 +33,8 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit code."""
     args = _parser().parse_args(argv)
-    try:
-        params = load_vehicle_params(args.params) if args.params else VehicleParams.table2()
-    except ParameterError as exc:
-        print(f"simulate: {exc}", file=sys.stderr)
+    params = vehicle_or_report(args.params, "simulate")
+    if params is None:
         return 2
     if not args.dt > 0:
         print("simulate: --dt must be > 0", file=sys.stderr)

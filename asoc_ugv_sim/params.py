@@ -15,6 +15,7 @@ Symbols follow Table I of Khan and Spenko; the field names say what they are.
 
 from __future__ import annotations
 
+import argparse
 import math
 import numbers
 import sys
@@ -30,9 +31,12 @@ __all__ = [
     "DEFAULT_PARAMS_NAME",
     "ParameterError",
     "VehicleParams",
+    "add_vehicle_argument",
     "default_params_file",
     "load_params_section",
     "load_vehicle_params",
+    "vehicle_from_arg",
+    "vehicle_or_report",
 ]
 
 DEFAULT_PARAMS_NAME = "asoc_ugv.yaml"  # the Table II vehicle, in config/
@@ -285,3 +289,25 @@ def default_params_file(name: str = DEFAULT_PARAMS_NAME) -> Path:
         if place.is_file():
             return place
     raise ParameterError(f"params file {name}: not found in {', '.join(map(str, places))}")
+
+
+# -- command lines -----------------------------------------------------------------------------
+
+
+def add_vehicle_argument(parser: argparse.ArgumentParser) -> None:
+    """Add the ``--params`` option of the offline commands (a params YAML; none: Table II)."""
+    parser.add_argument("--params", type=Path, help="ROS 2 params YAML with a 'vehicle' block (default: Table II)")
+
+
+def vehicle_from_arg(path: str | Path | None) -> VehicleParams:
+    """The vehicle of the params file ``path``, or Table II's when there is none (raises :class:`ParameterError`)."""
+    return load_vehicle_params(path) if path else VehicleParams.table2()
+
+
+def vehicle_or_report(path: str | Path | None, prog: str) -> VehicleParams | None:
+    """:func:`vehicle_from_arg` for a command's ``main``: ``None`` after printing ``prog: <error>`` to stderr."""
+    try:
+        return vehicle_from_arg(path)
+    except ParameterError as exc:
+        print(f"{prog}: {exc}", file=sys.stderr)
+        return None

@@ -176,5 +176,5 @@ def test_main_refuses_bad_options_with_exit_2(tmp_path: Path, capsys: pytest.Cap
 
 def test_summary_json_is_plain_json(tmp_path: Path) -> None:
     # NaN (a failed run) becomes null
-    assert json.loads(json.dumps(sweep._jsonable({"a": math.nan, "b": [1.0, math.inf]}))) == {"a": None,
+    assert json.loads(json.dumps(sweep.jsonable({"a": math.nan, "b": [1.0, math.inf]}))) == {"a": None,
                                                                                              "b": [1.0, None]}
