@@ -38,6 +38,7 @@ from asoc_ugv_sim.node_params import (
     config_help,
     declare_config,
     declare_vehicle_params,
+    node_parser,
     param,
     parameter_overrides,
     vehicle_help,
@@ -164,13 +165,9 @@ class ViewerNode(Node):
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="viewer",
-        description="Live 3D view of the vehicle for the Foxglove app (a Foxglove WebSocket server).",
-        epilog="ROS arguments (--ros-args --params-file config/asoc_ugv.yaml ...) are passed to the node.\n\n"
-        f"parameters:\n{config_help(ViewerConfig)}\n{vehicle_help()}",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    p = node_parser("viewer", "Live 3D view of the vehicle for the Foxglove app (a Foxglove WebSocket server).",
+                    f"parameters:\n{config_help(ViewerConfig)}\n{vehicle_help()}",
+                    ros_args="--ros-args --params-file config/asoc_ugv.yaml ...")
     p.add_argument("--host", help="address to listen on (default 127.0.0.1: this machine only; 0.0.0.0: all)")
     p.add_argument("--port", type=int, help="WebSocket port (default 8765; 0: any free port)")
     return p

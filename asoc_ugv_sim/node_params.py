@@ -21,6 +21,7 @@ command-line front (argparse) into the overrides a node is built with.
 
 from __future__ import annotations
 
+import argparse
 import difflib
 import math
 import typing
@@ -51,6 +52,7 @@ __all__ = [
     "config_help",
     "declare_config",
     "declare_vehicle_params",
+    "node_parser",
     "param",
     "parameter_overrides",
     "vehicle_help",
@@ -318,6 +320,19 @@ def declare_config(node: Any, cls: type[T], prefix: str = "") -> T:
         value = _declare_one(node, name, kind, f.default, spec)
         values[f.name] = _check_value(name, kind, value, spec)
     return cls(**values)
+
+
+def node_parser(prog: str, description: str, parameters: str, *, ros_args: str = "--ros-args ...",
+                see: str | None = None) -> argparse.ArgumentParser:
+    """The argument parser of a node's command line.
+
+    Its help ends with a note that ROS arguments (``ros_args``: an example) go to the node, a pointer to
+    the document ``see`` if given, and ``parameters`` (the node's parameters, e.g. :func:`config_help`),
+    printed as written.
+    """
+    note = f"ROS arguments ({ros_args}) are passed to the node." + (f" See {see}." if see else "")
+    return argparse.ArgumentParser(prog=prog, description=description, epilog=f"{note}\n\n{parameters}",
+                                   formatter_class=argparse.RawDescriptionHelpFormatter)
 
 
 def config_help(cls: type, prefix: str = "") -> str:

@@ -45,7 +45,7 @@ from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, Qo
 
 from .bag import BagError, BagWriteError, BagWriter, UnknownMessageTypeError, recover_bag
 from .bag.metadata import message_definition
-from .node_params import ParameterError, config_help, declare_config, param, parameter_overrides
+from .node_params import ParameterError, config_help, declare_config, node_parser, param, parameter_overrides
 from .node_runtime import run_node, split_ros_args
 
 __all__ = ["RecorderConfig", "RecorderNode", "main", "to_bag_qos"]
@@ -418,13 +418,9 @@ def _say(text: str) -> None:
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="recorder",
-        description="Record ROS topics to a rosbag2 bag (metadata.yaml v9 + MCAP), raw, with their QoS.",
-        epilog="ROS arguments (--ros-args ...) are passed to the node. See docs/bags.md.\n\n"
-        f"parameters (the options set them; --ros-args -p name:=value too):\n{config_help(RecorderConfig)}",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    p = node_parser("recorder", "Record ROS topics to a rosbag2 bag (metadata.yaml v9 + MCAP), raw, with their QoS.",
+                    f"parameters (the options set them; --ros-args -p name:=value too):\n{config_help(RecorderConfig)}",
+                    see="docs/bags.md")
     d = RecorderConfig()  # the defaults, shown in the help
     p.add_argument("topics", nargs="*", help="topics to record (default: all, including ones that appear later)")
     p.add_argument("-o", "--output",

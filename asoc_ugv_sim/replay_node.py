@@ -42,7 +42,7 @@ from .bag import BagEmptyError, BagError, BagReader
 from .bag.integrity import describe_damage
 from .bag.reader import BagMessage
 from .interface import CLOCK_TOPIC
-from .node_params import ParameterError, config_help, declare_config, param, parameter_overrides
+from .node_params import ParameterError, config_help, declare_config, node_parser, param, parameter_overrides
 from .node_runtime import run_node, split_ros_args
 
 __all__ = ["ReplayConfig", "ReplayNode", "main", "replay_qos"]
@@ -256,13 +256,10 @@ class ReplayNode(Node):
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="replay",
-        description="Republish a bag's messages with their recorded timing and QoS, and /clock from bag time.",
-        epilog="ROS arguments (--ros-args ...) are passed to the node. See docs/bags.md.\n\n"
-        f"parameters (the options set them; --ros-args -p name:=value too):\n{config_help(ReplayConfig)}",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    p = node_parser("replay",
+                    "Republish a bag's messages with their recorded timing and QoS, and /clock from bag time.",
+                    f"parameters (the options set them; --ros-args -p name:=value too):\n{config_help(ReplayConfig)}",
+                    see="docs/bags.md")
     d = {f.name: f.default for f in dataclasses.fields(ReplayConfig)}  # the defaults, shown in the help
     p.add_argument("bag", nargs="?", help="bag directory (or .mcap file)")
     p.add_argument("--rate", type=float, help=f"rate factor: bag seconds per wall second (default: {d['rate']:g})")
