@@ -128,12 +128,6 @@ def test_templates_equal_rclpy_messages() -> None:
     assert list(joints.position) == [0, 1, 2, 3, 4, 5] and list(joints.effort) == [12, 13, 14, 15, 16, 17]
 
 
-@pytest.fixture
-def context() -> Any:
-    ctx = Context()
-    rclpy.init(context=ctx)
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
 
 
 def test_fleet_node_names_lockstep_and_decimation(context: Context) -> None:

@@ -48,12 +48,6 @@ from asoc_ugv_sim.simulator_node import SimulatorConfig, SimulatorNode
 TABLE2 = VehicleParams.table2()
 
 
-@pytest.fixture
-def context() -> Any:
-    ctx = Context()
-    rclpy.init(context=ctx)
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
 
 
 def vehicle_overrides(extra: dict[str, Any] | None = None) -> list[Parameter]:

@@ -433,15 +433,6 @@ def test_numpy_numbers_and_arrays_are_accepted_as_plain_floats() -> None:
 # checked where they are declared, without starting the nodes.
 
 
-@pytest.fixture
-def ros_context() -> Any:
-    import rclpy
-    from rclpy.context import Context
-
-    ctx = Context()
-    rclpy.init(context=ctx)
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
 
 
 def _declared(ctx: Any, cls: type, overrides: dict[str, Any]) -> Any:
@@ -456,14 +447,14 @@ def _declared(ctx: Any, cls: type, overrides: dict[str, Any]) -> Any:
         node.destroy_node()
 
 
-def test_recorder_parameters_declared_and_checked(ros_context: Any) -> None:
+def test_recorder_parameters_declared_and_checked(context: Any) -> None:
     from asoc_ugv_sim.recorder_node import RecorderConfig
 
-    cfg = _declared(ros_context, RecorderConfig, {})
+    cfg = _declared(context, RecorderConfig, {})
     assert cfg == RecorderConfig()  # the dataclass defaults are the parameter defaults
     assert cfg.topics == ()  # an empty string array (declared by its type)
     assert cfg.metadata == ()
-    cfg = _declared(ros_context, RecorderConfig, {
+    cfg = _declared(context, RecorderConfig, {
         "topics": ["/odom", "/joint_states"], "metadata": ["a=1", "b=x=y"], "flush_period": 1, "compression": "lz4",
     })
     assert cfg.topics == ("/odom", "/joint_states")
@@ -481,13 +472,13 @@ def test_recorder_parameters_declared_and_checked(ros_context: Any) -> None:
         ({"queue_depth": 0}, r"^queue_depth: must be >= 1"),
     ]:
         with pytest.raises(ParameterError, match=message):
-            _declared(ros_context, RecorderConfig, overrides)
+            _declared(context, RecorderConfig, overrides)
 
 
-def test_replay_parameters_declared_and_checked(ros_context: Any) -> None:
+def test_replay_parameters_declared_and_checked(context: Any) -> None:
     from asoc_ugv_sim.replay_node import ReplayConfig
 
-    cfg = _declared(ros_context, ReplayConfig, {"bag": "run1", "remap": ["/odom:=/odom2"], "rate": 2})
+    cfg = _declared(context, ReplayConfig, {"bag": "run1", "remap": ["/odom:=/odom2"], "rate": 2})
     assert (cfg.bag, cfg.rate, cfg.renames()) == ("run1", 2.0, {"/odom": "/odom2"})
     for overrides, message in [
         ({}, r"^bag: a bag path is required"),
@@ -498,7 +489,7 @@ def test_replay_parameters_declared_and_checked(ros_context: Any) -> None:
         ({"bag": "b", "remap": ["odom:=/x"]}, r"^remap: entries are /from:=/to with absolute names"),
     ]:
         with pytest.raises(ParameterError, match=message):
-            _declared(ros_context, ReplayConfig, overrides)
+            _declared(context, ReplayConfig, overrides)
 
 
 def test_params_file_check_travels_with_the_nodes_context(tmp_path: Path) -> None:
@@ -599,7 +590,7 @@ def test_run_node_ends_with_the_nodes_done_future_and_on_shutdown_gives_the_code
 
 
 @pytest.mark.parametrize("given", ["empty", "untyped", "absent"])
-def test_an_empty_list_for_a_vehicle_array_is_refused_not_defaulted(ros_context: Any, given: str) -> None:
+def test_an_empty_list_for_a_vehicle_array_is_refused_not_defaulted(context: Any, given: str) -> None:
     # Only list parameters whose default is the empty list fall back to it when unset; the
     # caster arrays have Table II as default, and an empty list there must be refused.
     import rclpy
@@ -614,7 +605,7 @@ def test_an_empty_list_for_a_vehicle_array_is_refused_not_defaulted(ros_context:
         over += [Parameter(f"vehicle.{k}", Parameter.Type.DOUBLE_ARRAY, []) for k in names]
     elif given == "untyped":  # as rcl gives `caster_mount_radius: []` of a params file: no type, no value
         over += [Parameter(f"vehicle.{k}", Parameter.Type.NOT_SET, None) for k in names]
-    node = rclpy.create_node("p_empty", context=ros_context, parameter_overrides=over)
+    node = rclpy.create_node("p_empty", context=context, parameter_overrides=over)
     try:
         if given != "absent":
             with pytest.raises(ParameterError, match=r"^vehicle\.caster_mount_radius"):
@@ -641,9 +632,9 @@ def _limit_config() -> type:
     return LimitConfig
 
 
-def test_allow_inf_accepts_plus_inf_only_where_the_spec_allows_it(ros_context: Any) -> None:
-    assert _declared(ros_context, _limit_config(), {"torque_limit": math.inf}).torque_limit == math.inf
-    assert _declared(ros_context, _limit_config(), {"torque_limit": 5}).torque_limit == 5.0
+def test_allow_inf_accepts_plus_inf_only_where_the_spec_allows_it(context: Any) -> None:
+    assert _declared(context, _limit_config(), {"torque_limit": math.inf}).torque_limit == math.inf
+    assert _declared(context, _limit_config(), {"torque_limit": 5}).torque_limit == 5.0
     for overrides, message in [
         ({"rate": math.inf}, r"^rate: must be finite, got inf"),
         ({"torque_limit": -math.inf}, r"^torque_limit: must be finite or \.inf, got -inf"),
@@ -651,7 +642,7 @@ def test_allow_inf_accepts_plus_inf_only_where_the_spec_allows_it(ros_context: A
         ({"torque_limit": 0.0}, r"^torque_limit: must be > 0"),
     ]:
         with pytest.raises(ParameterError, match=message):
-            _declared(ros_context, _limit_config(), overrides)
+            _declared(context, _limit_config(), overrides)
     from asoc_ugv_sim.node_params import config_help
 
     assert ".inf: none" in config_help(_limit_config())

@@ -18,14 +18,6 @@ from asoc_ugv_sim.params import ParameterError, load_params_section
 from asoc_ugv_sim.simulator_node import SimulatorNode
 
 
-@pytest.fixture
-def context() -> Any:
-    ctx = Context()
-    rclpy.init(context=ctx)
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
-
-
 def overrides(extra: dict[str, Any]) -> list[Parameter]:
     vehicle = load_params_section(CONFIG)["vehicle"]
     out = [Parameter(f"vehicle.{k}", value=v) for k, v in vehicle.items()]
