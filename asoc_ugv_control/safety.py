@@ -51,6 +51,15 @@ class SafetyConfig:
     max_tracking_error: float = 1.0  # [m] math.inf: no bound
 
 
+def _interval(backwards: str, jumped: str, dt: float, limit: float) -> str | None:
+    """Why an interval ``dt`` [s] between two ticks or stamps is a discontinuity (< 0 or > ``limit``), or None."""
+    if dt < 0.0:
+        return f"{backwards} {-dt:.3f} s"
+    if dt > limit:
+        return f"{jumped} {dt:.2f} s"
+    return None
+
+
 class SafetyMonitor:
     """Discontinuity and error checks of the control loop; see the module docstring.
 
@@ -75,11 +84,7 @@ class SafetyMonitor:
         if last is None:
             return None
         dt = (now_ns - last) * 1e-9  # [s]
-        if dt < 0.0:
-            return f"control clock went backwards {-dt:.3f} s"
-        if dt > self.config.max_tick_gap:
-            return f"control paused {dt:.2f} s"
-        return None
+        return _interval("control clock went backwards", "control paused", dt, self.config.max_tick_gap)
 
     def resets(self, count: int | None) -> str | None:
         """Check the simulator's reset count (None: none received yet)."""
@@ -132,10 +137,9 @@ class SafetyMonitor:
         if last_stamp is None or last_pos is None:
             return None
         ds = (stamp_ns - last_stamp) * 1e-9  # [s]
-        if ds < 0.0:
-            return f"state stamp went backwards {-ds:.3f} s"
-        if ds > self.config.max_tick_gap:
-            return f"state stamp jumped {ds:.2f} s"
+        why = _interval("state stamp went backwards", "state stamp jumped", ds, self.config.max_tick_gap)
+        if why is not None:
+            return why
         step = math.hypot(position[0] - last_pos[0], position[1] - last_pos[1])  # [m]
         if step > max(speed, last_speed) * ds + self.config.pose_jump_margin:
             return f"pose jumped {step:.2f} m"
