@@ -27,6 +27,7 @@ Example::
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Literal
 
@@ -55,6 +56,9 @@ def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
     ``a - 2 pi rint(a / 2 pi)`` returns an angle already in range unchanged, bit for bit
     (a small tracking error stays exact: ``pi - mod(pi - a, 2 pi)`` would round 1e-20 to 0).
     """
+    if isinstance(angle, float):  # a scalar (the laws' heading error, every tick): no array round trip
+        w = angle - _TWO_PI * round(angle / _TWO_PI)  # round() halves to even, as np.rint
+        return float(w + _TWO_PI if w <= -math.pi else w)
     a = np.asarray(angle, dtype=float)
     wrapped = a - _TWO_PI * np.rint(a / _TWO_PI)
     wrapped = np.where(wrapped <= -np.pi, wrapped + _TWO_PI, wrapped)  # -pi itself -> pi
