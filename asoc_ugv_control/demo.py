@@ -208,6 +208,10 @@ def _run_one(args: argparse.Namespace, controller: str, run_dir: Path, params: P
         f"controller:nominal_speed:={args.speed}",
         "-p",
         f"controller:torque_limit:={_ros_float(args.torque_limit)}",
+        # The main job's bag is for analysis: every reference and error sample, not the lock-step
+        # default of one per 20 ms (which would make analyze's error and rates approximate).
+        "-p",
+        "controller:reference_decimation:=1",
     ]
     # What the analysis needs to know and cannot see in the messages goes into the bag's metadata.
     meta = {
