@@ -10,7 +10,6 @@ the counters and message of ``/diagnostics`` (:class:`ControlStats`,
 
 from __future__ import annotations
 
-import array
 import logging
 import math
 import time
@@ -21,13 +20,13 @@ from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Twist, TwistStamped, Vector3Stamped
-from nav_msgs.msg import Odometry, Path
+from geometry_msgs.msg import Twist, TwistStamped
+from nav_msgs.msg import Path
 from rclpy.node import Node
 from rclpy.qos import QoSPolicyKind, qos_policy_name_from_kind
 
 from asoc_ugv_sim import interface
-from asoc_ugv_sim.conversions import ns_to_stamp
+from asoc_ugv_sim.cdr_templates import CdrTemplate, odometry_template, vector3_stamped_template
 from asoc_ugv_sim.model import wrap_angle
 from asoc_ugv_sim.path_codec import DecodedPath, PathConversionError, decode_path
 
@@ -41,12 +40,12 @@ __all__ = [
     "PublisherWatch",
     "decode_checked",
     "diagnostics_message",
-    "fill_error",
-    "fill_reference",
+    "error_values",
     "incompatible_path_qos",
     "log_events",
     "publish_timed",
-    "reference_messages",
+    "reference_templates",
+    "reference_values",
     "take_velocity",
 ]
 
@@ -85,28 +84,28 @@ class ControlStats:
         return out
 
 
-def fill_reference(msg: Odometry, now_ns: int, ref: Reference) -> None:
-    """Write ``ref`` into a /controller/reference message (twist in ``base_link_desired``)."""
+def reference_values(out: np.ndarray, ref: Reference) -> np.ndarray:
+    """The values of a /controller/reference template (twist in ``base_link_desired``) in ``out`` (7,)."""
     pd, vd = ref.position, ref.velocity
-    ns_to_stamp(now_ns, msg.header.stamp)
-    msg.pose.pose.position.x = float(pd[0])
-    msg.pose.pose.position.y = float(pd[1])
-    half = 0.5 * float(pd[2])
-    msg.pose.pose.orientation.z = math.sin(half)
-    msg.pose.pose.orientation.w = math.cos(half)
-    c, s = math.cos(pd[2]), math.sin(pd[2])  # desired velocity in base_link_desired
-    msg.twist.twist.linear.x = float(c * vd[0] + s * vd[1])
-    msg.twist.twist.linear.y = float(-s * vd[0] + c * vd[1])
-    msg.twist.twist.angular.z = float(vd[2])
+    yaw = float(pd[2])
+    c, s = math.cos(yaw), math.sin(yaw)  # desired velocity in base_link_desired
+    out[0] = pd[0]
+    out[1] = pd[1]
+    out[2] = math.sin(0.5 * yaw)
+    out[3] = math.cos(0.5 * yaw)
+    out[4] = c * vd[0] + s * vd[1]
+    out[5] = -s * vd[0] + c * vd[1]
+    out[6] = vd[2]
+    return out
 
 
-def fill_error(msg: Vector3Stamped, now_ns: int, pose: np.ndarray, ref: Reference) -> None:
-    """Write the tracking error ``X - X_d`` (heading wrapped) into a /controller/tracking_error message."""
+def error_values(out: np.ndarray, pose: np.ndarray, ref: Reference) -> np.ndarray:
+    """The tracking error ``X - X_d`` (heading wrapped) of a /controller/tracking_error template in ``out`` (3,)."""
     pd = ref.position
-    ns_to_stamp(now_ns, msg.header.stamp)
-    msg.vector.x = float(pose[0] - pd[0])
-    msg.vector.y = float(pose[1] - pd[1])
-    msg.vector.z = float(wrap_angle(pose[2] - pd[2]))
+    out[0] = pose[0] - pd[0]
+    out[1] = pose[1] - pd[1]
+    out[2] = wrap_angle(float(pose[2] - pd[2]))
+    return out
 
 
 class PathDeduplicator:
@@ -214,12 +213,10 @@ def incompatible_path_qos(latched: bool, kind: QoSPolicyKind) -> str | None:
             "arrive (publish reliable)")
 
 
-def reference_messages(frame: str) -> tuple[Odometry, Vector3Stamped]:
-    """The reused /controller/reference and /controller/tracking_error messages, their frames set."""
-    ref, err = Odometry(), Vector3Stamped()
-    ref.header.frame_id = err.header.frame_id = frame
-    ref.child_frame_id = interface.REFERENCE_FRAME
-    return ref, err
+def reference_templates(frame: str) -> tuple[CdrTemplate, CdrTemplate]:
+    """The serialized /controller/reference (Odometry) and /controller/tracking_error (Vector3Stamped), in ``frame``."""
+    return (odometry_template(frame_id=frame, child_frame_id=interface.REFERENCE_FRAME),
+            vector3_stamped_template(frame))
 
 
 def log_events(log: Any, events: list[Event], throttle: float) -> None:
@@ -238,16 +235,18 @@ def log_events(log: Any, events: list[Event], throttle: float) -> None:
 PUBLISH_BLOCKED = 0.05  # [s] a torque publish longer than this is reported as blocked in the middleware
 
 
-def publish_timed(publisher: Any, msg: Any, tau: np.ndarray, stats: ControlStats, log: Any) -> None:
-    """Publish the torques ``tau`` (2n,) [N m] in ``msg``, timing the write (``stats.publish_max``).
+def publish_timed(publisher: Any, template: CdrTemplate, tau: np.ndarray, stats: ControlStats, log: Any) -> None:
+    """Publish the torques ``tau`` (2n,) [N m] as ``template`` (a Float64MultiArray), timing the write.
+
+    The write's longest time goes to ``stats.publish_max``.
 
     A write that blocks longer than :data:`PUBLISH_BLOCKED` (Fast DDS, e.g. while a large
     message is being received) is said in a throttled warning, so that a late command is not
     taken for a slow control law.
     """
-    msg.data = array.array("d", np.ascontiguousarray(tau, dtype=np.float64).tobytes())
+    data = template.fill(0, tau)  # bytes: rclpy's conversion of the message would cost 4x the write
     t0 = time.perf_counter()
-    publisher.publish(msg)
+    publisher.publish(data)
     dt = time.perf_counter() - t0
     stats.publish_max = max(stats.publish_max, dt)
     if dt > PUBLISH_BLOCKED:

@@ -105,11 +105,12 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String, UInt32
 
 from asoc_ugv_sim import interface
-from asoc_ugv_sim.conversions import stamp_to_ns
+from asoc_ugv_sim.cdr_templates import float64_array_template
 from asoc_ugv_sim.model import AsocModel
 from asoc_ugv_sim.node_params import config_help, declare_config, declare_vehicle_params, param, vehicle_help
 from asoc_ugv_sim.node_runtime import run_node
 from asoc_ugv_sim.params import ParameterError
+from asoc_ugv_sim.state_codec import JointSample, OdometrySample, StateDecodeError, decode_joint_state, decode_odometry
 
 from .controller_io import (
     ControlStats,
@@ -117,12 +118,12 @@ from .controller_io import (
     PublisherWatch,
     decode_checked,
     diagnostics_message,
-    fill_error,
-    fill_reference,
+    error_values,
     incompatible_path_qos,
     log_events,
     publish_timed,
-    reference_messages,
+    reference_templates,
+    reference_values,
     take_velocity,
 )
 from .controllers import InverseDynamicsController, KinematicController
@@ -311,8 +312,9 @@ class ControllerNode(Node):
         self._resets: int | None = None  # the simulator's reset count (simulator/resets), None: none yet
         self._dedup = PathDeduplicator()
         # inputs (the latest of each)
-        self._odom: Odometry | None = None
-        self._joints: JointState | None = None
+        # (taken raw and decoded by asoc_ugv_sim.state_codec: rclpy's Odometry costs ~50 us a message)
+        self._odom: OdometrySample | None = None
+        self._joints: JointSample | None = None
         self._joint_map = JointMap(n)
         self._paths = 0  # paths accepted in lock-step (timer mode: the builder counts)
         self._last_answered_ns = -1
@@ -341,9 +343,10 @@ class ControllerNode(Node):
         self._watch = PublisherWatch(self, (interface.ODOM, interface.JOINT_STATES, interface.PATH))
         self.action = FollowPathServer(self, self._on_path, self._stop_for)
 
-        self._cmd_msg = Float64MultiArray()
+        self._cmd_msg = float64_array_template(2 * n)  # the command, serialized once
         self._zero = np.zeros(2 * n)
-        self._ref_msg, self._err_msg = reference_messages(cfg.odom_frame)
+        self._ref_msg, self._err_msg = reference_templates(cfg.odom_frame)
+        self._ref_values, self._err_values = np.empty(7), np.empty(3)
 
         if not cfg.lockstep:
             self.create_timer(cfg.period, self._on_timer)  # node clock: sim time with use_sim_time
@@ -371,18 +374,27 @@ class ControllerNode(Node):
         events = SubscriptionEventCallbacks(incompatible_qos=functools.partial(self._on_incompatible, False))
         self.create_subscription(Path, interface.PATH, functools.partial(self._on_path_from, 1), volatile, raw=True,
                                  event_callbacks=events)
-        self.create_subscription(Odometry, interface.ODOM, self._on_odom, qos)
-        self.create_subscription(JointState, interface.JOINT_STATES, self._on_joints, qos)
+        self.create_subscription(Odometry, interface.ODOM, self._on_odom, qos, raw=True)
+        self.create_subscription(JointState, interface.JOINT_STATES, self._on_joints, qos, raw=True)
         self.create_subscription(UInt32, interface.RESETS, self._on_resets, latched)
         self.create_subscription(TwistStamped if self.config.cmd_vel_stamped else Twist, interface.CMD_VEL,
                                  self._on_cmd_vel, qos)
 
-    def _on_odom(self, msg: Odometry) -> None:
-        self._odom = msg
+    def _on_odom(self, data: bytes) -> None:
+        try:
+            self._odom = decode_odometry(data)
+        except StateDecodeError as exc:  # dropped, as a message the middleware could not deserialize
+            self.get_logger().error(f"{interface.ODOM}: {exc}", throttle_duration_sec=_THROTTLE)
+            return
         self._answer_lockstep()  # (lock-step only)
 
-    def _on_joints(self, msg: JointState) -> None:
-        error = self._joint_map.match(msg.name)
+    def _on_joints(self, data: bytes) -> None:
+        try:
+            msg = decode_joint_state(data, known_names=self._joint_map.key)
+        except StateDecodeError as exc:
+            self.get_logger().error(f"{interface.JOINT_STATES}: {exc}", throttle_duration_sec=_THROTTLE)
+            return
+        error = self._joint_map.match_sample(msg)
         if error is not None:
             self.get_logger().error(error)
         self._joints = msg
@@ -421,7 +433,7 @@ class ControllerNode(Node):
         self._answer_lockstep()
 
     def _on_cmd_vel(self, msg: TwistStamped | Twist) -> None:
-        now_ns = stamp_to_ns(self._odom.header.stamp) if self.config.lockstep and self._odom is not None \
+        now_ns = self._odom.stamp_ns if self.config.lockstep and self._odom is not None \
             else self.get_clock().now().nanoseconds  # receipt, on the control clock
         started = not self.velocity.active
         log = self.get_logger()
@@ -455,8 +467,8 @@ class ControllerNode(Node):
         if not (self.config.lockstep and self._odom is not None and self._joints is not None
                 and (self.tracker.active or self._building() or self.velocity.active)):
             return
-        stamp = stamp_to_ns(self._odom.header.stamp)
-        if stamp != stamp_to_ns(self._joints.header.stamp) or stamp <= self._last_answered_ns:
+        stamp = self._odom.stamp_ns
+        if stamp != self._joints.stamp_ns or stamp <= self._last_answered_ns:
             return
         self._last_answered_ns = stamp
         self._control(stamp)
@@ -484,7 +496,7 @@ class ControllerNode(Node):
             self._publish_torque(self._zero)
             return
         speed = math.hypot(state.velocity[0], state.velocity[1])
-        why = self.monitor.observe(now_ns, stamp_to_ns(self._odom.header.stamp), state.pose, speed,  # type: ignore[union-attr]
+        why = self.monitor.observe(now_ns, self._odom.stamp_ns, state.pose, speed,  # type: ignore[union-attr]
                                    self._resets)
         if why is not None:
             self._abort(why, state)
@@ -517,11 +529,9 @@ class ControllerNode(Node):
         # Decimated (reference_decimation): in lock-step two messages per step would cost as much as the loop.
         if (self._stats.ticks - 1) % self.config.reference_every:
             return
-        state_ns = stamp_to_ns(self._odom.header.stamp) if self._odom is not None else now_ns
-        fill_reference(self._ref_msg, state_ns, ref)
-        self._pub_ref.publish(self._ref_msg)
-        fill_error(self._err_msg, state_ns, state.pose, ref)
-        self._pub_err.publish(self._err_msg)
+        state_ns = self._odom.stamp_ns if self._odom is not None else now_ns
+        self._pub_ref.publish(self._ref_msg.fill(state_ns, reference_values(self._ref_values, ref)))
+        self._pub_err.publish(self._err_msg.fill(state_ns, error_values(self._err_values, state.pose, ref)))
 
     def _velocity_reference(self, state: MeasuredState) -> Reference | None:
         """The reference of the velocity commands; the active stop once the last one is too old."""

@@ -38,7 +38,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from asoc_ugv_sim.model import AsocModel, wrap_angle
+from asoc_ugv_sim.model import AsocModel, all_finite, wrap_angle
 
 from .distribution import DISTRIBUTIONS, YAW_WEIGHT, Distribution, distribute
 from .trajectory import Reference
@@ -116,11 +116,10 @@ class _TorqueController:
                 f"wheel_speeds ({2 * n},) and a Reference of (3,) arrays: {exc}"
             )
             raise ValueError(msg) from None
-        if not (np.isfinite(self._pose).all() and np.isfinite(self._velocity).all()
-                and np.isfinite(self._alpha).all() and np.isfinite(omega).all()):
+        if not all_finite(self._pose, self._velocity, self._alpha, omega):
             msg = "controller input is not finite (pose, velocity, alpha or wheel speeds)"
             raise ValueError(msg)
-        if not (np.isfinite(pd).all() and np.isfinite(vd).all() and np.isfinite(ref.acceleration).all()):
+        if not all_finite(pd, vd, np.asarray(ref.acceleration, dtype=float)):
             msg = "reference is not finite"
             raise ValueError(msg)
         e = self._e

@@ -37,6 +37,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from asoc_ugv_sim.model import all_finite
+
 from .trajectory import Reference
 
 __all__ = ["SafetyConfig", "SafetyMonitor", "non_finite_output"]
@@ -148,9 +150,8 @@ class SafetyMonitor:
 
 def non_finite_output(tau: np.ndarray, reference: Reference) -> str | None:
     """Return the reason to abort if the torque or the reference of a tick is not finite, else None."""
-    if not (np.isfinite(reference.position).all() and np.isfinite(reference.velocity).all()
-            and np.isfinite(reference.acceleration).all()):
+    if not all_finite(reference.position, reference.velocity, reference.acceleration):
         return "non-finite reference"
-    if not np.isfinite(tau).all():
+    if not all_finite(tau):
         return "non-finite torque"
     return None

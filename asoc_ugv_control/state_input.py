@@ -5,22 +5,22 @@ name once per name list, :class:`JointMap`) into a :class:`MeasuredState`
 (pose, inertial velocity, absolute caster headings ``alpha_i = swivel_i + phi``,
 wheel speeds) or a :class:`NoState` saying why there is none: none yet, joints
 missing, too old, an unusable orientation, or a non-finite value (named by its
-field or joint). It reads the messages' fields only (any object with the
-``nav_msgs/Odometry`` and ``sensor_msgs/JointState`` attributes will do).
+field or joint). It reads decoded samples (:mod:`asoc_ugv_sim.state_codec`: the
+controller takes both topics raw), never rclpy's message objects.
 """
 
 from __future__ import annotations
 
-import array
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
 from asoc_ugv_sim import interface
-from asoc_ugv_sim.conversions import quaternion_to_yaw, stamp_to_ns
+from asoc_ugv_sim.conversions import quaternion_to_yaw
+from asoc_ugv_sim.model import all_finite
+from asoc_ugv_sim.state_codec import JointSample, OdometrySample
 
 __all__ = ["JointMap", "MeasuredState", "NoState", "odom_pose", "read_state"]
 
@@ -56,6 +56,7 @@ class JointMap:
         self.swivel_names = interface.swivel_joint_names(n)
         self.wheel_names = interface.wheel_joint_names(n)
         self.names: tuple[str, ...] = ()  # the name list matched last
+        self.key = b""  # its serialized bytes (JointSample.names_key)
         self.swivel_idx = np.zeros(n, dtype=np.intp)
         self.wheel_idx = np.zeros(2 * n, dtype=np.intp)
         self.ok = False  # every joint of the vehicle is in ``names``
@@ -75,53 +76,54 @@ class JointMap:
         self.wheel_idx[:] = [index[nm] for nm in self.wheel_names]
         return None
 
+    def match_sample(self, joints: JointSample) -> str | None:
+        """:meth:`match` the names of a decoded message (decoded again only if their bytes changed)."""
+        if joints.names_key == self.key:
+            return None
+        self.key = joints.names_key
+        return self.match(joints.names())
 
-def odom_pose(odom: Any) -> np.ndarray | None:
-    """Return (X, Y, phi) of an odometry message, or None if there is none or it is not usable."""
+
+def odom_pose(odom: OdometrySample | None) -> np.ndarray | None:
+    """Return (X, Y, phi) of an odometry sample, or None if there is none or it is not usable."""
     if odom is None:
         return None
-    q = odom.pose.pose.orientation
     try:
-        yaw = quaternion_to_yaw(q.x, q.y, q.z, q.w)
+        yaw = quaternion_to_yaw(*odom.orientation)
     except ValueError:
         return None
-    p = odom.pose.pose.position
-    pose = np.array((p.x, p.y, yaw))
+    pose = np.array((odom.position[0], odom.position[1], yaw))
     return pose if np.isfinite(pose).all() else None
 
 
-def _floats(values: Any) -> np.ndarray:
-    # rclpy hands float64[] fields over as array.array: view it without a copy
-    return np.frombuffer(values, dtype=np.float64) if isinstance(values, array.array) else np.asarray(values, float)
-
-
-def _yaw(odom: Any, joints: Any, joints_map: JointMap, now_ns: int, timeout: float | None) -> float | NoState:
+def _yaw(odom: OdometrySample | None, joints: JointSample | None, joints_map: JointMap, now_ns: int,
+         timeout: float | None) -> float | NoState:
     """Check that there are messages, fresh and with every joint; return the odometry's yaw [rad]."""
     if odom is None or joints is None:
         return NoState("no odometry or joint states yet")
     if not joints_map.ok:
         return NoState("joint_states lacks joints of this vehicle")
     if timeout is not None:
-        age = (now_ns - min(stamp_to_ns(odom.header.stamp), stamp_to_ns(joints.header.stamp))) * 1e-9  # [s]
+        age = (now_ns - min(odom.stamp_ns, joints.stamp_ns)) * 1e-9  # [s]
         if age > timeout:
             return NoState(f"odometry or joint states {age:.3f} s old (> odom_timeout {timeout:g} s); "
                            "with the simulator in sim or lockstep mode, run with use_sim_time:=true")
-    q = odom.pose.pose.orientation
     try:
-        return quaternion_to_yaw(q.x, q.y, q.z, q.w)
+        return quaternion_to_yaw(*odom.orientation)
     except ValueError as exc:
         return NoState(f"odometry orientation: {exc}")
 
 
 def read_state(
-    odom: Any, joints: Any, joints_map: JointMap, now_ns: int, timeout: float | None,
+    odom: OdometrySample | None, joints: JointSample | None, joints_map: JointMap, now_ns: int,
+    timeout: float | None,
 ) -> MeasuredState | NoState:
     """Read the measured state from the latest messages.
 
     Parameters
     ----------
-    odom, joints : nav_msgs/Odometry, sensor_msgs/JointState or None
-        The latest of each (None: none yet); ``joints``' names matched by ``joints_map``.
+    odom, joints : OdometrySample, JointSample or None
+        The latest of each, decoded (None: none yet); ``joints``' names matched by ``joints_map``.
     joints_map : JointMap
         Joint indices of the vehicle in ``joints``.
     now_ns : int
@@ -132,34 +134,32 @@ def read_state(
     yaw = _yaw(odom, joints, joints_map, now_ns, timeout)
     if isinstance(yaw, NoState):
         return yaw
-    p = odom.pose.pose.position
-    tw = odom.twist.twist
+    x, y, _ = odom.position  # type: ignore[union-attr]
+    vx, vy, _ = odom.linear  # type: ignore[union-attr]  # base_link (REP 105) -> odom
     c, s = math.cos(yaw), math.sin(yaw)
-    vx, vy = tw.linear.x, tw.linear.y  # base_link (REP 105) -> odom
-    pos = _floats(joints.position)
-    vel = _floats(joints.velocity)
+    pos = joints.position  # type: ignore[union-attr]
+    vel = joints.velocity  # type: ignore[union-attr]
     if pos.shape[0] != len(joints_map.names) or vel.shape[0] != len(joints_map.names):
         return NoState("joint_states without positions or velocities for every joint", malformed=True)
     state = MeasuredState(
-        pose=np.array((p.x, p.y, yaw)),
-        velocity=np.array((c * vx - s * vy, s * vx + c * vy, tw.angular.z)),
+        pose=np.array((x, y, yaw)),
+        velocity=np.array((c * vx - s * vy, s * vx + c * vy, odom.angular[2])),  # type: ignore[union-attr]
         alpha=pos[joints_map.swivel_idx] + yaw,
         wheel_speeds=vel[joints_map.wheel_idx],
     )
-    if not (np.isfinite(state.pose).all() and np.isfinite(state.velocity).all()
-            and np.isfinite(state.alpha).all() and np.isfinite(state.wheel_speeds).all()):
+    if not all_finite(state.pose, state.velocity, state.alpha, state.wheel_speeds):
         return NoState(_non_finite(odom, pos, vel, joints_map))
     return state
 
 
-def _non_finite(odom: Any, pos: np.ndarray, vel: np.ndarray, joints_map: JointMap) -> str:
+def _non_finite(odom: OdometrySample, pos: np.ndarray, vel: np.ndarray, joints_map: JointMap) -> str:
     """Name the input that is not finite by its message, field or joint (the slow path)."""
-    p, tw = odom.pose.pose.position, odom.twist.twist
-    if not (math.isfinite(p.x) and math.isfinite(p.y)):
-        return f"/odom pose.position (x {p.x!r}, y {p.y!r}) is not finite"
-    if not (math.isfinite(tw.linear.x) and math.isfinite(tw.linear.y) and math.isfinite(tw.angular.z)):
-        return (f"/odom twist (linear.x {tw.linear.x!r}, linear.y {tw.linear.y!r}, "
-                f"angular.z {tw.angular.z!r}) is not finite")
+    (x, y, _), (vx, vy, _), wz = odom.position, odom.linear, odom.angular[2]
+    if not (math.isfinite(x) and math.isfinite(y)):
+        return f"/odom pose.position (x {x!r}, y {y!r}) is not finite"
+    if not (math.isfinite(vx) and math.isfinite(vy) and math.isfinite(wz)):
+        return (f"/odom twist (linear.x {vx!r}, linear.y {vy!r}, "
+                f"angular.z {wz!r}) is not finite")
     for what, values, idx, names in (("position", pos, joints_map.swivel_idx, joints_map.swivel_names),
                                      ("velocity", vel, joints_map.wheel_idx, joints_map.wheel_names)):
         bad = ~np.isfinite(values[idx])

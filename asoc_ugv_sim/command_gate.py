@@ -29,6 +29,7 @@ import math
 from collections.abc import Callable, Sequence
 
 import numpy as np
+from numba import njit
 
 from .actuators import MotorLimits
 
@@ -68,6 +69,7 @@ class CommandGate:
         self.motor = MotorLimits(limit, no_load_speed)
         self._limited = np.zeros(n_torques)  # the torque of the current physics step [N m]
         self.tau = np.zeros(n_torques)  # last accepted command [N m], clamped
+        self._no_speed = np.zeros(n_torques)  # (check without wheel speeds: the stall torque bounds every value)
         self.accepted = 0
         self.rejected_length = 0
         self.rejected_nonfinite = 0
@@ -94,21 +96,22 @@ class CommandGate:
             None if accepted (clamped if need be), else the reason; a rejected command
             leaves :attr:`tau` as it was.
         """
-        values = np.frombuffer(data, dtype=np.float64) if isinstance(data, array.array) else np.asarray(data, float)
+        values = (np.frombuffer(data, dtype=np.float64) if isinstance(data, (array.array, bytes))
+                  else np.asarray(data, float))
         if values.shape != (self.n,):
             self.rejected_length += 1
             return f"expected {self.n} torques, got {values.size}"
-        if not np.isfinite(values).all():
+        omega = self._no_speed if wheel_speeds is None else np.ascontiguousarray(wheel_speeds, dtype=float)
+        no_load = self.motor.no_load_speed if wheel_speeds is not None else math.inf
+        over = int(_count_over(values, omega, float(self.limit), float(no_load), self.tau))
+        if over < 0:  # (tau is left as it was)
             self.rejected_nonfinite += 1
-            bad = int(np.argmax(~np.isfinite(values)))
+            bad = -1 - over
             return f"torque {bad} is {float(values[bad])!r}"
-        bound = self.limit if wheel_speeds is None else self.motor.bounds(values, wheel_speeds)
-        over = int(np.count_nonzero(np.abs(values) > bound))
         self.last_clamped = over > 0
         if over:
             self.clamped_values += over
             self.clamped_messages += 1
-        np.clip(values, -self.limit, self.limit, out=self.tau)
         self.accepted += 1
         return None
 
@@ -129,6 +132,30 @@ class CommandGate:
     def rejected(self) -> int:
         """Commands rejected so far, for either reason."""
         return self.rejected_length + self.rejected_nonfinite
+
+
+@njit(cache=True, nogil=True)
+def _count_over(values: np.ndarray, omega: np.ndarray, stall: float, no_load: float, tau: np.ndarray) -> int:
+    """:meth:`CommandGate.check` compiled (~1 us against ~40 us in numpy, at every lock-step period).
+
+    Returns ``-1 - i`` for the first non-finite value ``i`` (``tau`` untouched), else the
+    number of values beyond the envelope (:meth:`MotorLimits.bounds` at the speeds ``omega``;
+    ``no_load = inf``: the stall torque) with ``tau`` set to ``values`` clipped to the stall torque.
+    """
+    for i in range(values.shape[0]):
+        if not math.isfinite(values[i]):
+            return -1 - i
+    over = 0
+    for i in range(values.shape[0]):
+        v = values[i]
+        bound = stall
+        if v * omega[i] > 0.0 and no_load < math.inf:  # driving: the torque falls linearly with speed
+            fraction = 1.0 - abs(omega[i]) / no_load
+            bound = stall * fraction if fraction > 0.0 else 0.0
+        if abs(v) > bound:
+            over += 1
+        tau[i] = min(max(v, -stall), stall)
+    return over
 
 
 def brake_torques(wheel_speeds: np.ndarray, gain: float, limit: float) -> np.ndarray:
@@ -210,7 +237,7 @@ class CommandTimeout:
         command : numpy.ndarray
             (2n,) the last accepted command [N m] (returned itself, not a copy, while fresh).
         wheel_speeds : callable
-            Returns the wheel speeds (2n,) [rad/s] now, a new array; called only to brake.
+            Returns the wheel speeds (2n,) [rad/s] now (not written to); called only to brake.
 
         Returns
         -------
@@ -225,4 +252,4 @@ class CommandTimeout:
         self.timed_out = True
         if self.brake_torque <= 0.0:
             return self._zero
-        return brake_torques(wheel_speeds(), self.brake_gain, self.brake_torque)
+        return brake_torques(np.array(wheel_speeds(), dtype=float), self.brake_gain, self.brake_torque)

@@ -194,8 +194,9 @@ class VehicleSlot:
         self.gate = CommandGate(2 * n, motor.torque_limit, motor.wheel_speed_limit)
         self.timeout = CommandTimeout(2 * n, motor.timeout_steps, motor.brake_torque, motor.brake_gain)
         # The wheel odometry as the sensors give it (ideal by default), on simulated time t = k dt.
-        self.odometry = OdometrySensor(model.params, sensors)
-        self.odometry.reset(self.state[0], 0)
+        self._odometry = OdometrySensor(model.params, sensors)
+        self._odometry.reset(self.state[0], 0)
+        self._odometry_due = (0, 0)  # (steps, k0) of the last advance not yet given to the odometry
         self._zero = np.zeros(2 * n)
         self.applied = self._zero
         self.resets = 0
@@ -210,6 +211,8 @@ class VehicleSlot:
         self._sw0 = np.empty((max_substeps, n))
         self._sw1 = np.empty((max_substeps, n))
         self._dtheta = np.empty((max_substeps, 2 * n))
+        self._rates_key = b""  # the state (bytes) whose rates are in _rates
+        self._rates: tuple[np.ndarray, np.ndarray] = (np.zeros(n), np.zeros(2 * n))
 
     def advance(self, tau: np.ndarray, steps: int = 1, k0: int = 0) -> None:
         """Run ``steps`` physics steps from step ``k0`` under ``tau`` (2n,) [N m] held, clamped to the motors.
@@ -218,19 +221,51 @@ class VehicleSlot:
         the last step's torque.
         """
         m = self.model
+        self._settle_odometry()  # (the kernel overwrites the increments of the last advance)
         _advance(self.x, tau, steps, self.dt, m._prm, m._pts, m._exact, self._work, self._motor, self._scratch,
                  self._limited, self._sw0, self._sw1, self._dtheta)
-        for s in range(steps):
-            self.odometry.update(self._dtheta[s], self._sw0[s], self._sw1[s], self.dt, self.step_ns(k0 + s + 1))
+        self._odometry_due = (steps, k0)
         self.applied = self._limited
+
+    @property
+    def odometry(self) -> OdometrySensor:
+        """The wheel odometry as the sensors give it, up to the current state.
+
+        It takes the wheel increments of :meth:`advance` when first read after it, not in
+        :meth:`advance` itself: in lock-step the state topics go out first and the odometry's
+        Python work per physics step runs while the controllers compute (the same updates,
+        with the same times: bit for bit the same estimate).
+        """
+        self._settle_odometry()
+        return self._odometry
+
+    def _settle_odometry(self) -> None:
+        steps, k0 = self._odometry_due
+        if steps:
+            self._odometry_due = (0, 0)
+            for s in range(steps):
+                self._odometry.update(self._dtheta[s], self._sw0[s], self._sw1[s], self.dt, self.step_ns(k0 + s + 1))
 
     def step_ns(self, k: int) -> int:
         """Simulated time [ns] of step ``k`` (the wheel odometry sensors' clock)."""
         return round(k * self.dt * 1e9)
 
+    def rates(self) -> tuple[np.ndarray, np.ndarray]:
+        """(alpha_dot (n,) [rad/s], wheel speeds (2n,) [rad/s]) of the current state, eqs. (1)-(5) (read-only).
+
+        Computed once per state: a lock-step period asks for them twice at the same state (the
+        published joint states, then the check of the command that answers them).
+        """
+        key = self.x.tobytes()
+        if key != self._rates_key:
+            alpha_dot, omega = self.model.caster_rates(self.x)
+            alpha_dot.flags.writeable = omega.flags.writeable = False
+            self._rates, self._rates_key = (alpha_dot, omega), key
+        return self._rates
+
     def wheel_speeds(self) -> np.ndarray:
-        """Wheel speeds (2n,) [rad/s] of the current state, eqs. (1)-(5) (a new array)."""
-        return self.model.caster_rates(self.x)[1]
+        """Wheel speeds (2n,) [rad/s] of the current state, eqs. (1)-(5) (read-only)."""
+        return self.rates()[1]
 
     def command_for_step(self, k: int) -> tuple[np.ndarray, bool]:
         """Choose the torque of the step starting at step ``k`` (wall/sim): the command, or the brake once stale.
@@ -249,7 +284,8 @@ class VehicleSlot:
     def reset(self, k: int = 0) -> None:
         """Back to the initial state at rest at step ``k``; the command in force is dropped (zero torque)."""
         np.copyto(self.x, self.x0)
-        self.odometry.reset(self.state[0], self.step_ns(k))
+        self._settle_odometry()
+        self._odometry.reset(self.state[0], self.step_ns(k))
         self.applied = self._zero
         self.timeout.forget()
         self.resets += 1

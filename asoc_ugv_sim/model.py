@@ -36,7 +36,7 @@ import numpy as np
 from . import _kernels
 from .params import VehicleParams
 
-__all__ = ["AsocModel", "ModelVariant", "wrap_angle"]
+__all__ = ["AsocModel", "ModelVariant", "all_finite", "wrap_angle"]
 
 ModelVariant = Literal["exact", "paper"]
 _VARIANTS = ("exact", "paper")
@@ -63,6 +63,20 @@ def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
     wrapped = a - _TWO_PI * np.rint(a / _TWO_PI)
     wrapped = np.where(wrapped <= -np.pi, wrapped + _TWO_PI, wrapped)  # -pi itself -> pi
     return float(wrapped) if np.ndim(wrapped) == 0 else wrapped
+
+
+def all_finite(*arrays: np.ndarray | Sequence[float]) -> bool:
+    """True if every value of every 1-D array (or sequence of floats) is finite.
+
+    For the few small arrays of a control tick: about 0.8 us an array against 3 us for
+    ``np.isfinite(a).all()`` (the checks of one lock-step period add up).
+    """
+    isfinite = math.isfinite
+    for a in arrays:
+        values = (a.tolist() if a.ndim == 1 else a.ravel().tolist()) if isinstance(a, np.ndarray) else a
+        if not all(map(isfinite, values)):
+            return False
+    return True
 
 
 class AsocModel:

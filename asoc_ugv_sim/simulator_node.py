@@ -87,6 +87,7 @@ from std_msgs.msg import Float64MultiArray, UInt32
 from std_srvs.srv import Trigger
 
 from . import interface
+from .cdr_templates import clock_template
 from .command_gate import CommandGate
 from .conversions import ns_to_stamp
 from .fleet import Fleet, MotorSettings, VehicleSlot, fleet_poses, vehicle_namespaces
@@ -96,7 +97,8 @@ from .node_runtime import run_node
 from .pacing import Pacer
 from .params import ParameterError
 from .sensor_params import WheelOdometryParams
-from .vehicle_output import VehicleOutput, clock_template, vehicle_topic
+from .state_codec import StateDecodeError, decode_float64_array
+from .vehicle_output import VehicleOutput, vehicle_topic
 
 __all__ = ["SimulatorConfig", "SimulatorNode", "main"]
 
@@ -363,7 +365,7 @@ class SimulatorNode(Node):
         ]
         for i, slot in enumerate(self.fleet.slots):
             self.create_subscription(Float64MultiArray, vehicle_topic(slot.name, interface.COMMAND),
-                                     functools.partial(self._on_command, i), qos)
+                                     functools.partial(self._on_command, i), qos, raw=True)
             service = vehicle_topic(slot.name, interface.RESET_TOPIC[1:]) if slot.name else "~/reset"
             self.create_service(Trigger, service, functools.partial(self._on_reset, i))
         # Timers on the steady clock: pacing is wall time whatever use_sim_time says.
@@ -420,11 +422,16 @@ class SimulatorNode(Node):
             self._next_publish = max(self._next_publish + 1.0 / self.config.publish_rate, now - tick_period)
             self._publish_states(clock=False)
 
-    def _on_command(self, index: int, msg: Float64MultiArray) -> None:
+    def _on_command(self, index: int, msg: bytes | Float64MultiArray) -> None:
+        """A torque command of vehicle ``index``: taken raw (``bytes``), or a message (tests, tools)."""
         if not self._lockstep:
             self._catch_up()  # the old command up to now; the new one from the next step on
         slot = self.fleet.slots[index]
-        why = slot.check(msg.data)
+        try:
+            why = slot.check(decode_float64_array(msg) if isinstance(msg, bytes) else msg.data)
+        except StateDecodeError as exc:  # rejected as one of the wrong length (zero torque in lock-step)
+            slot.gate.rejected_length += 1
+            why = str(exc)
         if why is not None:
             self.get_logger().warning(
                 f"{_who(slot)}torque command rejected ({why}); rejected so far: {slot.gate.rejected}",
@@ -466,9 +473,15 @@ class SimulatorNode(Node):
         self._pub_clock.publish(self._clock.fill(self._stamp_ns(), ()))  # type: ignore[union-attr]
 
     def _publish_states(self, slots: Sequence[VehicleSlot] | None = None, clock: bool = True) -> None:
-        """Publish /clock (sim stamps) and the state topics and /tf of ``slots`` (default: every vehicle)."""
+        """Publish /clock (sim stamps) and the state topics and /tf of ``slots`` (default: every vehicle).
+
+        In lock-step /clock goes out after the states: the controllers answer the states (their
+        control time is the state's stamp), so their time source takes the clock while the
+        simulator waits for their commands, not before it.
+        """
         stamp = self._stamp_ns()
-        if clock and self._pub_clock is not None:
+        clock = clock and self._pub_clock is not None
+        if clock and not self._lockstep:
             self._publish_clock()
         number = self.fleet.periods if self._lockstep else self._published
         self._published += 1
@@ -480,6 +493,8 @@ class SimulatorNode(Node):
                 self.get_logger().warning(_who(slot) + _speed_text(float(vel[0]), float(vel[1]), limit),
                                           throttle_duration_sec=2.0)
             self.outputs[self.fleet.slots.index(slot)].publish(slot, stamp, number, wheel, self.fleet.k)
+        if clock and self._lockstep:
+            self._publish_clock()
         self._last_publish_wall = time.monotonic()
 
     # -- diagnostics ---------------------------------------------------------------------------

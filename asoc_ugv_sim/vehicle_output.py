@@ -4,7 +4,7 @@
 ``joint_states``, ``simulator/resets``, and through :class:`~asoc_ugv_sim.tf_output.TfOutput`
 ``robot_description``, ``/tf_static`` and ``/tf``) under the vehicle's namespace, and fills them
 from a :class:`~asoc_ugv_sim.fleet.VehicleSlot`. The state messages are
-:class:`CdrTemplate` s: a message serialized once, whose stamps and numbers are rewritten in
+:class:`~asoc_ugv_sim.cdr_templates.CdrTemplate` s: a message serialized once, whose stamps and numbers are rewritten in
 place and published as bytes. rclpy's conversion of a message to C costs more than DDS's
 write of it (25 us against 14 us for an Odometry here), and in lock-step the loop's speed is
 set by the work per message (docs/benchmarks.md, "Lock-step with margin").
@@ -17,128 +17,29 @@ set by the work per message (docs/benchmarks.md, "Lock-step with margin").
 from __future__ import annotations
 
 import math
-import struct
-from collections.abc import Callable, Sequence
-from typing import Any
+from collections.abc import Sequence
 
 import numpy as np
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.serialization import deserialize_message, serialize_message
-from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import UInt32
 
 from . import interface
-from .conversions import ns_to_stamp
+from .cdr_templates import joint_state_template, odometry_template
 from .fleet import VehicleSlot
 from .model import AsocModel, wrap_angle
 from .tf_output import TfOutput
 
-__all__ = ["CdrTemplate", "VehicleOutput", "clock_template", "joint_state_template", "odometry_template",
-           "vehicle_topic"]
+__all__ = ["VehicleOutput", "vehicle_topic"]
 
 _LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-_SEC0, _NSEC0 = 1_234_567_000, 987_654_000  # marker stamps (the i-th: + i), found in the serialized bytes
 
 
 def vehicle_topic(namespace: str, name: str) -> str:
     """The name of a vehicle's topic or service: ``name`` itself at the root, else ``namespace/name`` (relative)."""
     return f"{namespace}/{name}" if namespace else name
-
-
-def _marker(i: int) -> float:
-    """The i-th marker value: a double that does not occur in a message by chance."""
-    return math.ldexp(1.0 + (i + 1) * 2.0**-20, 1000) * -1.0
-
-
-class CdrTemplate:
-    """A message serialized once (CDR) whose stamps and float64 fields are rewritten in place for each publish.
-
-    The positions are found, not computed: ``mark(msg, values)`` writes marker values into the
-    fields to be rewritten and ``stamps(msg)`` returns the stamps (builtin_interfaces/Time) to be
-    rewritten; the markers are then looked up in rclpy's own serialization. The result is
-    checked once against rclpy (a different layout fails at start-up, not on the wire).
-
-    Parameters
-    ----------
-    msg : message
-        The template: every field that does not change (frame ids, joint names, zeros).
-    count : int
-        Number of float64 values :meth:`fill` takes.
-    mark : callable
-        ``mark(msg, values)`` sets the fields from ``values`` (``count`` floats), in the order
-        :meth:`fill` takes them.
-    stamps : callable
-        ``stamps(msg)`` returns the stamps that :meth:`fill` sets (all to the same time).
-    """
-
-    def __init__(self, msg: Any, count: int, mark: Callable[[Any, Sequence[float]], None],
-                 stamps: Callable[[Any], Sequence[Any]]) -> None:
-        self._type = type(msg)
-        self._mark, self._stamps = mark, stamps
-        mark(msg, [_marker(i) for i in range(count)])
-        for i, stamp in enumerate(stamps(msg)):
-            stamp.sec, stamp.nanosec = _SEC0 + i, _NSEC0 + i
-        self._buf = bytearray(serialize_message(msg))
-        data = bytes(self._buf[4:])  # offsets count from the payload, after the 4-byte encapsulation header
-        self._f8 = np.frombuffer(self._buf, dtype="<f8", offset=4, count=(len(self._buf) - 4) // 8)
-        self._i4 = np.frombuffer(self._buf, dtype="<i4", offset=4, count=(len(self._buf) - 4) // 4)
-        self._values = np.array([self._find(data, struct.pack("<d", _marker(i)), 8) for i in range(count)], int)
-        self._stamp = np.array([self._find(data, struct.pack("<iI", _SEC0 + i, _NSEC0 + i), 4)
-                                for i in range(len(stamps(msg)))], int).reshape(-1, 1) + np.arange(2)
-        self._check(msg)
-
-    @staticmethod
-    def _find(data: bytes, pattern: bytes, align: int) -> int:
-        pos = data.find(pattern)
-        if pos < 0 or pos % align or data.find(pattern, pos + 1) >= 0:
-            raise RuntimeError(f"unexpected serialization: marker at {pos} (alignment {align}, once)")
-        return pos // align
-
-    def _check(self, msg: Any) -> None:
-        values = [0.5 + i for i in range(self._values.size)]
-        self._mark(msg, values)
-        for stamp in self._stamps(msg):
-            ns_to_stamp(1_234_567_890_123, stamp)
-        if deserialize_message(self.fill(1_234_567_890_123, values), self._type) != msg:
-            raise RuntimeError(f"unexpected {self._type.__name__} serialization: the rewritten copy differs")
-
-    def fill(self, stamp_ns: int, values: Sequence[float] | np.ndarray) -> bytes:
-        """Return the message stamped ``stamp_ns`` with the float64 fields set to ``values``."""
-        self._i4[self._stamp] = divmod(int(stamp_ns), 1_000_000_000)
-        self._f8[self._values] = values
-        return bytes(self._buf)
-
-
-def odometry_template(prefix: str = "") -> CdrTemplate:
-    """Odometry in ``odom`` -> ``base_link`` (``prefix`` before both); values: X, Y, qz, qw, v_x, v_y, w."""
-    msg = Odometry()
-    msg.header.frame_id = prefix + interface.ODOM_FRAME
-    msg.child_frame_id = prefix + interface.BASE_FRAME
-
-    def mark(m: Odometry, v: Sequence[float]) -> None:
-        p, q, t = m.pose.pose.position, m.pose.pose.orientation, m.twist.twist
-        p.x, p.y, q.z, q.w, t.linear.x, t.linear.y, t.angular.z = v
-
-    return CdrTemplate(msg, 7, mark, lambda m: [m.header.stamp])
-
-
-def joint_state_template(n: int) -> CdrTemplate:
-    """JointState of the n swivel then 2n wheel joints; values: 3n positions, 3n velocities, 3n efforts."""
-    msg = JointState()
-    msg.name = interface.joint_names(n)
-
-    def mark(m: JointState, v: Sequence[float]) -> None:
-        m.position, m.velocity, m.effort = list(v[: 3 * n]), list(v[3 * n : 6 * n]), list(v[6 * n :])
-
-    return CdrTemplate(msg, 9 * n, mark, lambda m: [m.header.stamp])
-
-
-def clock_template() -> CdrTemplate:
-    """rosgraph_msgs/Clock; no values."""
-    return CdrTemplate(Clock(), 0, lambda m, v: None, lambda m: [m.clock])
 
 
 class VehicleOutput:
@@ -198,7 +99,7 @@ class VehicleOutput:
         cph, sph = math.cos(phi), math.sin(phi)
         vx, vy, w = float(vel[0]), float(vel[1]), float(vel[2])
         # joint states: rates from the model's kinematics at this state, eqs. (1)-(2)
-        alpha_dot, omega = self.model.caster_rates(slot.x)
+        alpha_dot, omega = slot.rates()
         jv = self._joint_values
         jv[:n] = wrap_angle(alpha - phi)
         jv[n : 3 * n] = wheels
@@ -207,6 +108,10 @@ class VehicleOutput:
         jv[6 * n : 7 * n] = 0.0
         jv[7 * n :] = slot.applied
         self.pub_joints.publish(self._joints.fill(stamp_ns, jv))
+        # ground truth, twist in base_link (REP 105); with the joint states first: what a lock-step
+        # controller waits for goes out before the rest (which it takes while the physics runs)
+        self.pub_odom.publish(self._odom.fill(stamp_ns, _odometry_values(
+            self._odom_values, (pose[0], pose[1], phi), (cph * vx + sph * vy, -sph * vx + cph * vy, w))))
         odo = slot.odometry
         timed = bool(odo.output.period_ns or odo.output.latency_ns)  # samples of their own: never decimated
         if timed or number % self.wheel_odom_every == 0:
@@ -214,9 +119,6 @@ class VehicleOutput:
             for sample in odo.deliver(sim_ns):  # by default: the estimate now
                 self.pub_wheel_odom.publish(self._wheel_odom.fill(sample.stamp_ns + stamp_ns - sim_ns, _odometry_values(
                     self._odom_values, sample.pose, sample.velocity)))
-        # ground truth, twist in base_link (REP 105)
-        self.pub_odom.publish(self._odom.fill(stamp_ns, _odometry_values(
-            self._odom_values, (pose[0], pose[1], phi), (cph * vx + sph * vy, -sph * vx + cph * vy, w))))
         if self.tf is not None and number % self.tf_every == 0:
             self.tf.publish(stamp_ns, slot.x, odo.pose if tf_wheel else None)
 

@@ -62,7 +62,7 @@ def _find(frame: Any, names: tuple[str, ...]) -> Any:
 
 
 def _category(function: str, path: str) -> str:  # noqa: PLR0911 (one return per category, first match wins)
-    if function == "_spin_events":
+    if function in ("_spin", "_spin_events"):
         # its own time is the EventsExecutor's spin_once, C++ that the sampler cannot see into
         return "EventsExecutor spin_once, C++ (idle wait, take, deserialize, dispatch)"
     if "asoc_ugv" in path:
@@ -121,9 +121,8 @@ def render(path: Path, top: int, threshold: float) -> str:
         return f"(no profile written: {path.name})"
     session = Session.load(str(path))
     root = ConsoleRenderer(show_all=True, processor_options={"filter_threshold": 0.0}).preprocess(session.root_frame())
-    spin = (
-        _find(root, ("_spin_events", "spin_until_future_complete", "spin", "spin_once")) if root is not None else None
-    )
+    spin_names = ("_spin", "_spin_events", "spin_until_future_complete", "spin", "spin_once")
+    spin = _find(root, spin_names) if root is not None else None
     if spin is None:
         return "(no spin frame in the profile)"
     total = spin.time

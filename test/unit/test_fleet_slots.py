@@ -29,11 +29,11 @@ from tf2_msgs.msg import TFMessage
 
 from asoc_ugv_control.controller_node import ControllerConfig
 from asoc_ugv_sim import AsocModel, VehicleParams
+from asoc_ugv_sim.cdr_templates import joint_state_template, odometry_template
 from asoc_ugv_sim.command_gate import CommandGate
 from asoc_ugv_sim.fleet import Fleet, MotorSettings, VehicleSlot, fleet_poses, vehicle_namespaces
 from asoc_ugv_sim.params import ParameterError, load_params_section
 from asoc_ugv_sim.simulator_node import SimulatorConfig, SimulatorNode
-from asoc_ugv_sim.vehicle_output import joint_state_template, odometry_template
 from asoc_ugv_sim.wheel_odometry import WheelOdometry
 
 CONFIG = Path(__file__).resolve().parents[2] / "config" / "asoc_ugv.yaml"

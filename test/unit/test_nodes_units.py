@@ -312,8 +312,8 @@ def _feed_state(ctl: ControllerNode, stamp_ns: int, x: float, y: float) -> None:
     joints.name = joint_names(4)
     joints.position = [0.0] * 12
     joints.velocity = [0.0] * 12
-    ctl._on_joints(joints)
-    ctl._on_odom(odom)
+    ctl._on_joints(serialize_message(joints))  # (the controller takes both raw)
+    ctl._on_odom(serialize_message(odom))
 
 
 def test_timer_mode_builds_paths_in_a_worker_and_the_latest_wins(context: Context) -> None:

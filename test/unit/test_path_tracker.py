@@ -5,15 +5,18 @@ from __future__ import annotations
 import logging
 import math
 import threading
-from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
 import pytest
+from nav_msgs.msg import Odometry
+from rclpy.serialization import serialize_message
+from sensor_msgs.msg import JointState
 
 from asoc_ugv_control.path_tracker import Event, PathBuilder, PathTracker, PreparedPath, TrackerConfig, describe_path
 from asoc_ugv_control.state_input import JointMap, MeasuredState, NoState, odom_pose, read_state
 from asoc_ugv_sim.interface import joint_names
+from asoc_ugv_sim.state_codec import JointSample, OdometrySample, decode_joint_state, decode_odometry
 
 T0 = 10_000_000_000  # [ns] time of the first tick
 LINE = np.array([(0.0, 0.0, 0.0), (1.0, 0.0, 0.0)])  # 1 m along x
@@ -344,61 +347,75 @@ def test_the_worker_without_a_pose_leaves_the_build_to_the_tick_and_reports_its_
 N = 4
 
 
-def _msgs(stamp_ns: int = T0, **odom: float) -> tuple[Any, Any]:
-    def stamp() -> SimpleNamespace:
-        return SimpleNamespace(sec=stamp_ns // 1_000_000_000, nanosec=stamp_ns % 1_000_000_000)
-
+def _odom(stamp_ns: int = T0, **odom: float) -> OdometrySample:
+    """A real nav_msgs/Odometry, serialized by rclpy and decoded as the controller does."""
     o = {"x": 1.0, "y": 2.0, "qz": math.sin(0.25), "qw": math.cos(0.25), "vx": 0.5, "vy": 0.0, "wz": 0.1, **odom}
-    msg = SimpleNamespace(
-        header=SimpleNamespace(stamp=stamp()),
-        pose=SimpleNamespace(pose=SimpleNamespace(
-            position=SimpleNamespace(x=o["x"], y=o["y"], z=0.0),
-            orientation=SimpleNamespace(x=0.0, y=0.0, z=o["qz"], w=o["qw"]))),
-        twist=SimpleNamespace(twist=SimpleNamespace(
-            linear=SimpleNamespace(x=o["vx"], y=o["vy"], z=0.0), angular=SimpleNamespace(x=0.0, y=0.0, z=o["wz"]))),
-    )
-    names = joint_names(N)[::-1]  # any order: matched by name
-    joints = SimpleNamespace(header=SimpleNamespace(stamp=stamp()), name=names,
-                             position=[0.1 * i for i in range(3 * N)], velocity=[1.0 * i for i in range(3 * N)])
-    return msg, joints
+    msg = Odometry()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+    msg.pose.pose.position.x, msg.pose.pose.position.y = o["x"], o["y"]
+    msg.pose.pose.orientation.z, msg.pose.pose.orientation.w = o["qz"], o["qw"]
+    msg.twist.twist.linear.x, msg.twist.twist.linear.y, msg.twist.twist.angular.z = o["vx"], o["vy"], o["wz"]
+    return decode_odometry(serialize_message(msg))
+
+
+def _joints_msg(stamp_ns: int = T0) -> JointState:
+    msg = JointState()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+    msg.name = joint_names(N)[::-1]  # any order: matched by name
+    msg.position = [0.1 * i for i in range(3 * N)]
+    msg.velocity = [1.0 * i for i in range(3 * N)]
+    return msg
+
+
+def _joints(msg: JointState) -> JointSample:
+    return decode_joint_state(serialize_message(msg))
 
 
 def test_read_state_converts_and_matches_joints_by_name() -> None:
-    odom, joints = _msgs()
+    odom, msg = _odom(), _joints_msg()
+    joints = _joints(msg)
     jm = JointMap(N)
-    assert jm.match(joints.name) is None
+    assert jm.match_sample(joints) is None
     assert jm.ok
+    assert jm.key == joints.names_key
     state = read_state(odom, joints, jm, T0, 0.25)
     assert isinstance(state, MeasuredState)
     np.testing.assert_allclose(state.pose, [1.0, 2.0, 0.5])
     np.testing.assert_allclose(state.velocity, [0.5 * math.cos(0.5), 0.5 * math.sin(0.5), 0.1])  # base_link -> odom
-    swivel0 = joints.name.index("caster0_swivel_joint")
+    swivel0 = list(msg.name).index("caster0_swivel_joint")
     assert state.alpha[0] == pytest.approx(0.1 * swivel0 + 0.5)  # absolute heading: swivel + phi
-    assert state.wheel_speeds[1] == joints.name.index("caster0_left_wheel_joint")
+    assert state.wheel_speeds[1] == list(msg.name).index("caster0_left_wheel_joint")
     np.testing.assert_allclose(odom_pose(odom), [1.0, 2.0, 0.5])  # type: ignore[arg-type]
 
 
 def test_read_state_says_why_there_is_none() -> None:
-    odom, joints = _msgs()
+    odom, msg = _odom(), _joints_msg()
+    joints = _joints(msg)
     jm = JointMap(N)
     assert read_state(None, joints, jm, T0, 0.25) == NoState("no odometry or joint states yet")
-    assert jm.match(joints.name[1:]) == (f"joint_states lacks joint(s) {joints.name[0]}: "
-                                         "no control until they come")
+    fewer = _joints_msg()
+    fewer.name = msg.name[1:]
+    assert jm.match_sample(_joints(fewer)) == (f"joint_states lacks joint(s) {msg.name[0]}: "
+                                               "no control until they come")
     assert read_state(odom, joints, jm, T0, 0.25) == NoState("joint_states lacks joints of this vehicle")
-    jm.match(joints.name)
+    assert jm.match_sample(joints) is None  # the names changed back: matched again
     old = read_state(odom, joints, jm, T0 + 300_000_000, 0.25)
     assert isinstance(old, NoState)
     assert old.why.startswith("odometry or joint states 0.300 s old (> odom_timeout 0.25 s)")
     assert isinstance(read_state(odom, joints, jm, T0 + 300_000_000, None), MeasuredState)  # lock-step: no age check
-    odom, _ = _msgs(qz=0.0, qw=0.0)
+    odom = _odom(qz=0.0, qw=0.0)
     assert read_state(odom, joints, jm, T0, 0.25).why.startswith("odometry orientation: ")  # type: ignore[union-attr]
     assert odom_pose(odom) is None
-    odom, _ = _msgs(vy=math.nan)
+    odom = _odom(vy=math.nan)
     assert read_state(odom, joints, jm, T0, 0.25).why.startswith("/odom twist (linear.x 0.5, linear.y nan")  # type: ignore[union-attr]
-    odom, _ = _msgs()
-    joints.velocity[joints.name.index("caster2_right_wheel_joint")] = math.inf
-    assert read_state(odom, joints, jm, T0, 0.25) == NoState(
+    odom = _odom(x=math.inf)
+    assert read_state(odom, joints, jm, T0, 0.25).why.startswith("/odom pose.position (x inf, y 2.0)")  # type: ignore[union-attr]
+    odom = _odom()
+    velocity = list(msg.velocity)
+    velocity[list(msg.name).index("caster2_right_wheel_joint")] = math.inf
+    msg.velocity = velocity
+    assert read_state(odom, _joints(msg), jm, T0, 0.25) == NoState(
         "/joint_states velocity of caster2_right_wheel_joint is not finite (inf)")
-    joints.velocity = joints.velocity[:-1]
-    short = read_state(odom, joints, jm, T0, 0.25)
+    msg.velocity = velocity[:-1]
+    short = read_state(odom, _joints(msg), jm, T0, 0.25)
     assert short == NoState("joint_states without positions or velocities for every joint", malformed=True)
