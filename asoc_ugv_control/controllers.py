@@ -40,7 +40,8 @@ import numpy as np
 
 from asoc_ugv_sim.model import AsocModel, all_finite, wrap_angle
 
-from .distribution import DISTRIBUTIONS, YAW_WEIGHT, Distribution, distribute
+from . import _loop_kernels
+from .distribution import DISTRIBUTIONS, YAW_WEIGHT, Distribution
 from .trajectory import Reference
 
 __all__ = ["ControllerError", "InverseDynamicsController", "KinematicController"]
@@ -77,6 +78,10 @@ def _limit(value: float) -> float:
     return limit
 
 
+_DIST_CODES = {"paper": _loop_kernels.DIST_PAPER, "min_norm": _loop_kernels.DIST_MIN_NORM,
+               "bounded": _loop_kernels.DIST_BOUNDED}
+
+
 class _TorqueController:
     """Shared input checking, state packing and torque saturation."""
 
@@ -98,6 +103,16 @@ class _TorqueController:
 
     def _load(self, pose: Vector, velocity: Vector, alpha: Vector, wheel_speeds: Vector, ref: Reference) -> np.ndarray:
         """Check the inputs, fill the state vector and the errors e, edot; return the wheel speeds."""
+        omega, pd, vd, _ = self._check_inputs(pose, velocity, alpha, wheel_speeds, ref)
+        e = self._e
+        np.subtract(self._pose, pd, out=e)  # e = X - X_d (docs/model.md, correction 4)
+        e[2] = wrap_angle(e[2])  # heading error wrapped to (-pi, pi]
+        np.subtract(self._velocity, vd, out=self._edot)
+        return omega
+
+    def _check_inputs(self, pose: Vector, velocity: Vector, alpha: Vector, wheel_speeds: Vector,
+                      ref: Reference) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Check the inputs and fill the state vector; return the wheel speeds and the reference arrays."""
         n = self.n
         try:
             self._pose[:] = pose
@@ -108,7 +123,8 @@ class _TorqueController:
                 raise ValueError(f"shape {omega.shape}")
             pd = np.asarray(ref.position, dtype=float)
             vd = np.asarray(ref.velocity, dtype=float)
-            if pd.shape != (3,) or vd.shape != (3,) or np.shape(ref.acceleration) != (3,):
+            ad = np.asarray(ref.acceleration, dtype=float)
+            if pd.shape != (3,) or vd.shape != (3,) or ad.shape != (3,):
                 raise ValueError("reference arrays must have shape (3,)")
         except ValueError as exc:
             msg = (
@@ -119,14 +135,10 @@ class _TorqueController:
         if not all_finite(self._pose, self._velocity, self._alpha, omega):
             msg = "controller input is not finite (pose, velocity, alpha or wheel speeds)"
             raise ValueError(msg)
-        if not all_finite(pd, vd, np.asarray(ref.acceleration, dtype=float)):
+        if not all_finite(pd, vd, ad):
             msg = "reference is not finite"
             raise ValueError(msg)
-        e = self._e
-        np.subtract(self._pose, pd, out=e)  # e = X - X_d (docs/model.md, correction 4)
-        e[2] = wrap_angle(e[2])  # heading error wrapped to (-pi, pi]
-        np.subtract(self._velocity, vd, out=self._edot)
-        return omega
+        return omega, pd, vd, ad
 
     def _saturate(self, tau: np.ndarray) -> np.ndarray:
         if self.torque_limit < math.inf:
@@ -199,16 +211,50 @@ class InverseDynamicsController(_TorqueController):
         yaw_weight = float(yaw_weight)
         if not (math.isfinite(yaw_weight) and yaw_weight > 0.0):
             raise ControllerError(f"yaw_weight [m] must be finite and > 0, got {yaw_weight!r}")
-        self.torque_distribution: Distribution = torque_distribution
-        self.yaw_weight = yaw_weight
-        self.kp = _gain("kp", kp, allow_zero=False, unit="1/s^2")
-        self.kd = _gain("kd", kd, allow_zero=True, unit="1/s")
+        self._distribution: Distribution = torque_distribution
+        self._yaw_weight = yaw_weight
+        self._kp = _gain("kp", kp, allow_zero=False, unit="1/s^2")
+        self._kd = _gain("kd", kd, allow_zero=True, unit="1/s")
+        self._kp.flags.writeable = self._kd.flags.writeable = False
         if hold_period is not None:
             hold_period = float(hold_period)
             if not (math.isfinite(hold_period) and hold_period > 0.0):
                 raise ControllerError(f"hold_period [s] must be finite and > 0 (or None), got {hold_period!r}")
-        self.hold_period = hold_period
+        self._hold_period = hold_period
+        # the compiled law's arguments and buffers (_loop_kernels._law: the closed-loop batch's own law)
+        n, nx = self.n, model.nx
+        self._dist_code = _DIST_CODES[torque_distribution]
+        self._xc = np.empty(nx)
         self._aq = np.empty(3)
+        self._scratch = np.empty(6 + 5 * n)
+        self._amat = np.empty((3, 2 * n))
+        self._active = np.empty(2 * n, dtype=np.int64)
+
+    # The settings are fixed at construction (a new controller for new gains): read-only.
+    @property
+    def kp(self) -> np.ndarray:
+        """``K_P`` (3,) [1/s^2] per axis X, Y, phi (read-only)."""
+        return self._kp
+
+    @property
+    def kd(self) -> np.ndarray:
+        """``K_D`` (3,) [1/s] per axis X, Y, phi (read-only)."""
+        return self._kd
+
+    @property
+    def hold_period(self) -> float | None:
+        """The zero-order-hold compensation's period [s], None: off."""
+        return self._hold_period
+
+    @property
+    def torque_distribution(self) -> Distribution:
+        """``"paper"``, ``"min_norm"`` or ``"bounded"``."""
+        return self._distribution
+
+    @property
+    def yaw_weight(self) -> float:
+        """``"bounded"`` only: weight [m] of a yaw acceleration error against a linear one."""
+        return self._yaw_weight
 
     def compute(
         self, pose: Vector, velocity: Vector, alpha: Vector, wheel_speeds: Vector, ref: Reference
@@ -220,26 +266,17 @@ class InverseDynamicsController(_TorqueController):
         not used: eq. (32) needs only the pose, the body velocity and the caster
         headings). Raises ValueError on non-finite or mis-shaped input.
         """
-        self._load(pose, velocity, alpha, wheel_speeds, ref)
-        aq = self._aq
-        np.multiply(self.kd, self._edot, out=aq)
-        aq += self.kp * self._e
-        np.subtract(ref.acceleration, aq, out=aq)  # eq. (34)
-        x = self._x
-        if self.hold_period is not None:
-            h = 0.5 * self.hold_period
-            alpha_dot, _ = self.model.caster_rates(x)  # eq. (2)
-            self._pose += h * self._velocity + (0.5 * h * h) * aq
-            self._velocity += h * aq
-            self._alpha += h * alpha_dot
-        if self.torque_distribution == "paper":
-            tau = self.model.inverse_dynamics(x, aq)  # eq. (32)
-        else:  # eq. (32) with another split of the body force (docs/control.md, "Torque distribution")
-            tau, held = distribute(
-                self.model, x, aq, self.torque_distribution, limit=self.torque_limit, yaw_weight=self.yaw_weight
-            )
-            self.saturation_count += held
-        return self._saturate(tau)
+        _, pd, vd, ad = self._check_inputs(pose, velocity, alpha, wheel_speeds, ref)
+        m = self.model
+        tau = np.empty(2 * self.n)
+        # eqs. (34) and (32) (with the hold compensation and the distribution) in one compiled call:
+        # the closed-loop batch's law, the same operations in the same order as written out in
+        # _loop_kernels._law (tests check it against the steps in numpy)
+        self.saturation_count += _loop_kernels._law(
+            self._x, pd, vd, ad, self._kp, self._kd, m._prm, m._pts, m._exact, self._dist_code,
+            float(self.torque_limit), self._yaw_weight, self._hold_period or 0.0,
+            self._xc, self._aq, tau, self._scratch, self._active, self._amat)
+        return tau
 
 
 class KinematicController(_TorqueController):

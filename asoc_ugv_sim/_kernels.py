@@ -52,6 +52,26 @@ def wrap_angle_kernel(angle: float) -> float:
     return wrapped
 
 @njit(**_OPTS)
+def joint_values(out, alpha, phi, wheels, alpha_dot, w, omega, applied):
+    """The simulator's /joint_states values in ``out`` (9n,): the positions, velocities and efforts of its joints.
+
+    Positions: swivel ``alpha_i - phi`` wrapped (n), wheel angles (2n); velocities: swivel rates
+    ``alpha_dot_i - phidot`` (n), wheel speeds (2n); efforts: swivel 0 (n), wheel torques applied (2n).
+    One call instead of six numpy slices and a wrap (each lock-step period publishes one).
+    """
+    n = alpha.shape[0]
+    for i in range(n):
+        out[i] = wrap_angle_kernel(alpha[i] - phi)
+        out[3 * n + i] = alpha_dot[i] - w
+        out[6 * n + i] = 0.0
+    for j in range(2 * n):
+        out[n + j] = wheels[j]
+        out[4 * n + j] = omega[j]
+        out[7 * n + j] = applied[j]
+    return out
+
+
+@njit(**_OPTS)
 def _solve3_sym(a00, a01, a02, a11, a12, a22, b0, b1, b2, out):
     """Solve a symmetric positive definite 3x3 system by its adjugate."""
     c00 = a11 * a22 - a12 * a12

@@ -27,9 +27,10 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import UInt32
 
 from . import interface
+from ._kernels import joint_values
 from .cdr_templates import joint_state_template, odometry_template
 from .fleet import VehicleSlot
-from .model import AsocModel, wrap_angle
+from .model import AsocModel
 from .tf_output import TfOutput
 
 __all__ = ["VehicleOutput", "vehicle_topic"]
@@ -93,20 +94,13 @@ class VehicleOutput:
         ``k``: the state's physics step; the wheel odometry's samples (on simulated time, with
         the sensors' rate and latency) are stamped on the published clock by the offset of now.
         """
-        n = self.model.n
         pose, vel, alpha, wheels = slot.state
         phi = float(pose[2])
         cph, sph = math.cos(phi), math.sin(phi)
         vx, vy, w = float(vel[0]), float(vel[1]), float(vel[2])
         # joint states: rates from the model's kinematics at this state, eqs. (1)-(2)
         alpha_dot, omega = slot.rates()
-        jv = self._joint_values
-        jv[:n] = wrap_angle(alpha - phi)
-        jv[n : 3 * n] = wheels
-        jv[3 * n : 4 * n] = alpha_dot - w
-        jv[4 * n : 6 * n] = omega
-        jv[6 * n : 7 * n] = 0.0
-        jv[7 * n :] = slot.applied
+        jv = joint_values(self._joint_values, alpha, phi, wheels, alpha_dot, w, omega, slot.applied)
         self.pub_joints.publish(self._joints.fill(stamp_ns, jv))
         # ground truth, twist in base_link (REP 105); with the joint states first: what a lock-step
         # controller waits for goes out before the rest (which it takes while the physics runs)

@@ -17,7 +17,7 @@ from asoc_ugv_control.metrics import tracking_metrics
 from asoc_ugv_control.reproduce import aligned_headings, simulate
 from asoc_ugv_control.shapes import make_path
 from asoc_ugv_control.trajectory import Reference, Trajectory
-from asoc_ugv_sim.model import AsocModel
+from asoc_ugv_sim.model import AsocModel, wrap_angle
 from asoc_ugv_sim.params import VehicleParams
 
 PARAMS = VehicleParams.table2()
@@ -358,3 +358,50 @@ def test_compute_cost() -> None:
             ctrl.compute(x[0:3], x[3:6], x[6:10], omega, ref)
             times.append(time.perf_counter() - start)
         assert float(np.median(times)) < 2e-3
+
+
+def _law_in_numpy(model: AsocModel, ctl: InverseDynamicsController, x: np.ndarray, ref: Reference) -> np.ndarray:
+    """Eqs. (34) and (32) written out step by step with the model's public calls (the reference of the kernel)."""
+    from asoc_ugv_control.distribution import distribute
+
+    pose, velocity, _, _ = model.split(x.copy())
+    e = pose - ref.position
+    e[2] = wrap_angle(float(e[2]))
+    aq = np.asarray(ref.acceleration) - (ctl.kd * (velocity - ref.velocity) + ctl.kp * e)
+    xc = x.copy()
+    xc[6 + model.n :] = 0.0
+    if ctl.hold_period is not None:
+        h = 0.5 * ctl.hold_period
+        alpha_dot, _ = model.caster_rates(xc)
+        p, v, a, _ = model.split(xc)
+        p += h * v + (0.5 * h * h) * aq
+        v += h * aq
+        a += h * alpha_dot
+    if ctl.torque_distribution == "paper":
+        tau = model.inverse_dynamics(xc, aq)
+    else:
+        tau, _ = distribute(model, xc, aq, ctl.torque_distribution, limit=ctl.torque_limit, yaw_weight=ctl.yaw_weight)
+    return np.clip(tau, -ctl.torque_limit, ctl.torque_limit)
+
+
+@pytest.mark.parametrize("distribution", ["paper", "min_norm", "bounded"])
+@pytest.mark.parametrize("hold", [None, 0.005])
+@pytest.mark.parametrize("limit", [math.inf, 1.0])
+def test_compiled_law_is_the_numpy_steps(distribution: str, hold: float | None, limit: float) -> None:
+    rng = np.random.default_rng(11)
+    model = AsocModel(PARAMS)
+    ctl = InverseDynamicsController(model, kp=(3.0, 2.0, 4.0), kd=(1.0, 0.5, 2.0), torque_limit=limit,
+                                    hold_period=hold, torque_distribution=distribution)  # type: ignore[arg-type]
+    for _ in range(50):
+        x, ref = _state(model, rng), _ref(rng)
+        pose, velocity, alpha, _ = model.split(x)
+        got = ctl.compute(pose, velocity, alpha, np.zeros(2 * model.n), ref)
+        np.testing.assert_allclose(got, _law_in_numpy(model, ctl, x, ref), rtol=1e-12, atol=1e-12)
+
+
+def test_controller_settings_are_read_only() -> None:
+    ctl = InverseDynamicsController(AsocModel(PARAMS))
+    with pytest.raises(AttributeError):
+        ctl.kp = 5.0  # type: ignore[misc]
+    with pytest.raises(ValueError, match="read-only"):
+        ctl.kd[0] = 5.0
