@@ -52,26 +52,6 @@ def wrap_angle_kernel(angle: float) -> float:
     return wrapped
 
 @njit(**_OPTS)
-def joint_values(out, alpha, phi, wheels, alpha_dot, w, omega, applied):
-    """The simulator's /joint_states values in ``out`` (9n,): the positions, velocities and efforts of its joints.
-
-    Positions: swivel ``alpha_i - phi`` wrapped (n), wheel angles (2n); velocities: swivel rates
-    ``alpha_dot_i - phidot`` (n), wheel speeds (2n); efforts: swivel 0 (n), wheel torques applied (2n).
-    One call instead of six numpy slices and a wrap (each lock-step period publishes one).
-    """
-    n = alpha.shape[0]
-    for i in range(n):
-        out[i] = wrap_angle_kernel(alpha[i] - phi)
-        out[3 * n + i] = alpha_dot[i] - w
-        out[6 * n + i] = 0.0
-    for j in range(2 * n):
-        out[n + j] = wheels[j]
-        out[4 * n + j] = omega[j]
-        out[7 * n + j] = applied[j]
-    return out
-
-
-@njit(**_OPTS)
 def _solve3_sym(a00, a01, a02, a11, a12, a22, b0, b1, b2, out):
     """Solve a symmetric positive definite 3x3 system by its adjugate."""
     c00 = a11 * a22 - a12 * a12
@@ -168,6 +148,39 @@ def _add_caster(system, h, u, ad, c1p, c2p, w, f1, f2, m, b, l_o, n1, n2, exact)
         b1 + (h11 * s1 + h21 * s2),
         b2 + (h12 * s1 + h22 * s2),
     )
+
+
+@njit(**_OPTS)
+def state_joints(x, applied, prm, pts, jv, alpha_dot, omega):
+    """The simulator's /joint_states values of state ``x`` in ``jv`` (9n,), with the rates of eqs. (1)-(5).
+
+    ``alpha_dot`` (n,) and ``omega`` (2n,) get the rates :func:`forward` writes (the same
+    rows); ``jv``: positions (swivel ``alpha_i - phi`` wrapped (n), wheel angles (2n)),
+    velocities (swivel ``alpha_dot_i - phidot`` (n), wheel speeds (2n)), efforts (0 (n), the
+    wheel torques ``applied`` (2n)). One call for what a lock-step period publishes.
+    """
+    n = pts.shape[0]
+    l_s = prm[5]
+    l_o = prm[6]
+    r = prm[7]
+    half = 0.5 * l_s
+    phi = x[2]
+    vel = x[3:6]
+    cph = math.cos(phi)
+    sph = math.sin(phi)
+    for i in range(n):
+        _, _, _, _, _, u, ad, _, _ = _caster_rows(cph, sph, pts[i, 0], pts[i, 1], x[6 + i], vel, l_o)
+        alpha_dot[i] = ad
+        omega[2 * i] = (u + half * ad) / r
+        omega[2 * i + 1] = (u - half * ad) / r
+        jv[i] = wrap_angle_kernel(x[6 + i] - phi)
+        jv[3 * n + i] = ad - vel[2]
+        jv[6 * n + i] = 0.0
+    for j in range(2 * n):
+        jv[n + j] = x[6 + n + j]
+        jv[4 * n + j] = omega[j]
+        jv[7 * n + j] = applied[j]
+    return jv
 
 
 @njit(**_OPTS)

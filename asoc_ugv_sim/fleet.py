@@ -211,8 +211,13 @@ class VehicleSlot:
         self._sw0 = np.empty((max_substeps, n))
         self._sw1 = np.empty((max_substeps, n))
         self._dtheta = np.empty((max_substeps, 2 * n))
-        self._rates_key = b""  # the state (bytes) whose rates are in _rates
-        self._rates: tuple[np.ndarray, np.ndarray] = (np.zeros(n), np.zeros(2 * n))
+        # the joint values and rates of the state (and applied torque) whose bytes are _joints_key
+        self._joints_key = b""
+        self._jv, self._alpha_dot, self._omega = np.zeros(9 * n), np.zeros(n), np.zeros(2 * n)
+        self._jv_view, *rates = (a.view() for a in (self._jv, self._alpha_dot, self._omega))
+        self._rates = (rates[0], rates[1])
+        for view in (self._jv_view, *self._rates):
+            view.flags.writeable = False
 
     def advance(self, tau: np.ndarray, steps: int = 1, k0: int = 0) -> None:
         """Run ``steps`` physics steps from step ``k0`` under ``tau`` (2n,) [N m] held, clamped to the motors.
@@ -250,18 +255,33 @@ class VehicleSlot:
         """Simulated time [ns] of step ``k`` (the wheel odometry sensors' clock)."""
         return round(k * self.dt * 1e9)
 
-    def rates(self) -> tuple[np.ndarray, np.ndarray]:
-        """(alpha_dot (n,) [rad/s], wheel speeds (2n,) [rad/s]) of the current state, eqs. (1)-(5) (read-only).
+    def _joint_state(self) -> None:
+        """Compute the joint values and the rates of the current state (once per state and applied torque).
 
-        Computed once per state: a lock-step period asks for them twice at the same state (the
-        published joint states, then the check of the command that answers them).
+        A lock-step period needs them twice at the same state: the published joint states, then
+        the check of the command that answers them.
         """
-        key = self.x.tobytes()
-        if key != self._rates_key:
-            alpha_dot, omega = self.model.caster_rates(self.x)
-            alpha_dot.flags.writeable = omega.flags.writeable = False
-            self._rates, self._rates_key = (alpha_dot, omega), key
+        key = self.x.tobytes() + self.applied.tobytes()
+        if key != self._joints_key:
+            m = self.model
+            _kernels.state_joints(self.x, self.applied, m._prm, m._pts, self._jv, self._alpha_dot, self._omega)
+            self._joints_key = key
+
+    def rates(self) -> tuple[np.ndarray, np.ndarray]:
+        """(alpha_dot (n,) [rad/s], wheel speeds (2n,) [rad/s]) of the current state, eqs. (1)-(5).
+
+        Read-only views, valid until the state changes.
+        """
+        self._joint_state()
         return self._rates
+
+    def joint_values(self) -> np.ndarray:
+        """The /joint_states values (9n,) of the current state (``_kernels.state_joints``), read-only.
+
+        Valid until the state changes.
+        """
+        self._joint_state()
+        return self._jv_view
 
     def wheel_speeds(self) -> np.ndarray:
         """Wheel speeds (2n,) [rad/s] of the current state, eqs. (1)-(5) (read-only)."""

@@ -27,7 +27,6 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import UInt32
 
 from . import interface
-from ._kernels import joint_values
 from .cdr_templates import joint_state_template, odometry_template
 from .fleet import VehicleSlot
 from .model import AsocModel
@@ -85,7 +84,6 @@ class VehicleOutput:
         self._wheel_odom = odometry_template(prefix)
         self._joints = joint_state_template(model.n)
         self._odom_values = np.empty(7)
-        self._joint_values = np.empty(9 * model.n)
 
     def publish(self, slot: VehicleSlot, stamp_ns: int, number: int, tf_wheel: bool, k: int | None = None) -> None:
         """Publish the state of ``slot`` stamped ``stamp_ns``: the ``number``-th state (for the decimation).
@@ -94,14 +92,12 @@ class VehicleOutput:
         ``k``: the state's physics step; the wheel odometry's samples (on simulated time, with
         the sensors' rate and latency) are stamped on the published clock by the offset of now.
         """
-        pose, vel, alpha, wheels = slot.state
+        pose, vel, _, _ = slot.state
         phi = float(pose[2])
         cph, sph = math.cos(phi), math.sin(phi)
         vx, vy, w = float(vel[0]), float(vel[1]), float(vel[2])
         # joint states: rates from the model's kinematics at this state, eqs. (1)-(2)
-        alpha_dot, omega = slot.rates()
-        jv = joint_values(self._joint_values, alpha, phi, wheels, alpha_dot, w, omega, slot.applied)
-        self.pub_joints.publish(self._joints.fill(stamp_ns, jv))
+        self.pub_joints.publish(self._joints.fill(stamp_ns, slot.joint_values()))
         # ground truth, twist in base_link (REP 105); with the joint states first: what a lock-step
         # controller waits for goes out before the rest (which it takes while the physics runs)
         self.pub_odom.publish(self._odom.fill(stamp_ns, _odometry_values(

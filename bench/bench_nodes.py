@@ -261,10 +261,11 @@ def _node_argv(name: str, namespace: str, params: list[str]) -> list[str]:
 
     A variant is a comma-joined list of items: ``stock``, runtime variants of _node_variant.py
     (``gc_freeze``, ``events``), parameters ``NAME:=VALUE`` for both nodes or
-    ``NODE:NAME:=VALUE`` for one (rcl's node-qualified form), and ``tree=DIR``: the nodes'
-    code from the source tree DIR (e.g. ``git archive`` of the commit before a change).
+    ``NODE:NAME:=VALUE`` for one (rcl's node-qualified form), ``tree=DIR``: the nodes'
+    code from the source tree DIR (e.g. ``git archive`` of the commit before a change), and
+    ``env:NAME=VALUE``: an environment variable of both nodes (through ``env(1)``).
     """
-    items = [v for v in VARIANT.split(",") if v]
+    items = [v for v in VARIANT.split(",") if v and not v.startswith("env:")]
     extra = [v for v in items if ":=" in v]
     tree = next((v.split("=", 1)[1] for v in items if v.startswith("tree=")), None)
     runtime = [v for v in items if ":=" not in v and not v.startswith("tree=") and v != "stock"]
@@ -274,6 +275,9 @@ def _node_argv(name: str, namespace: str, params: list[str]) -> list[str]:
         argv = [sys.executable, str(SCRIPT.parent / "_node_variant.py"), ",".join(runtime), _MODULES[name]]
     else:
         argv = [str(BIN / name)]
+    environment = [v[4:] for v in VARIANT.split(",") if v.startswith("env:")]
+    if environment:
+        argv = ["env", *environment, *argv]
     argv += ["--ros-args", "--params-file", str(CONFIG), "-r", f"__ns:={namespace}"]
     for p in [*params, *extra]:
         argv += ["-p", p]

@@ -32,6 +32,7 @@ from asoc_ugv_sim import AsocModel, VehicleParams
 from asoc_ugv_sim.cdr_templates import joint_state_template, odometry_template
 from asoc_ugv_sim.command_gate import CommandGate
 from asoc_ugv_sim.fleet import Fleet, MotorSettings, VehicleSlot, fleet_poses, vehicle_namespaces
+from asoc_ugv_sim.model import wrap_angle
 from asoc_ugv_sim.params import ParameterError, load_params_section
 from asoc_ugv_sim.simulator_node import SimulatorConfig, SimulatorNode
 from asoc_ugv_sim.wheel_odometry import WheelOdometry
@@ -203,3 +204,41 @@ def test_fleet_node_names_lockstep_and_decimation(context: Context) -> None:
 
 def _stamp(msg: Any) -> int:
     return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+def test_joint_values_are_the_models_rates_bit_for_bit() -> None:
+    """The fused kernel of /joint_states against caster_rates and the numpy slices it replaced."""
+    model = AsocModel(VehicleParams.table2())
+    n = model.n
+    slot = VehicleSlot(model, "", (0.0, 0.0, 0.0), swivel=0.0, motor=MOTOR, dt=1e-3, max_substeps=5)
+    rng = np.random.default_rng(9)
+    for _ in range(200):
+        slot.x[:] = model.initial_state(pose=tuple(rng.normal(scale=20.0, size=3)),
+                                        velocity=tuple(rng.normal(size=3)),
+                                        caster_headings=rng.normal(scale=20.0, size=n))
+        slot.x[6 + n:] = rng.normal(scale=50.0, size=2 * n)
+        slot.applied = rng.normal(size=2 * n)
+        alpha_dot, omega = model.caster_rates(slot.x)
+        pose, vel, alpha, wheels = model.split(slot.x)
+        expected = np.concatenate([wrap_angle(alpha - pose[2]), wheels, alpha_dot - vel[2], omega, np.zeros(n),
+                                   slot.applied])
+        assert np.array_equal(slot.joint_values().view(np.int64), expected.view(np.int64))
+        got_ad, got_om = slot.rates()
+        assert np.array_equal(got_ad, alpha_dot)
+        assert np.array_equal(got_om, omega)
+        assert not got_om.flags.writeable
+
+
+def test_wheel_odometry_read_late_is_the_same_as_read_every_period() -> None:
+    model = AsocModel(VehicleParams.table2())
+    every = VehicleSlot(model, "", (0.0, 0.0, 0.0), swivel=0.0, motor=MOTOR, dt=1e-3, max_substeps=5)
+    late = VehicleSlot(model, "", (0.0, 0.0, 0.0), swivel=0.0, motor=MOTOR, dt=1e-3, max_substeps=5)
+    rng = np.random.default_rng(5)
+    for k in range(30):
+        tau = rng.uniform(-3.0, 3.0, 2 * model.n)
+        every.advance(tau, 5, 5 * k)
+        _ = every.odometry.pose  # read after every period (as the simulator does)
+        late.advance(tau, 5, 5 * k)  # never read until the end: each advance takes the last one in first
+    assert np.array_equal(late.odometry.pose, every.odometry.pose)
+    assert np.array_equal(late.odometry.velocity, every.odometry.velocity)
+    assert not np.array_equal(late.odometry.pose, np.zeros(3))
