@@ -398,6 +398,8 @@ class ControllerNode(Node):
         if error is not None:
             self.get_logger().error(error)
         self._joints = msg
+        if self.config.lockstep and (self._odom is None or self._odom.stamp_ns != msg.stamp_ns):
+            self.tracker.prefetch(msg.stamp_ns)  # the reference of this state's tick, while /odom comes
         self._answer_lockstep()
 
     def _on_resets(self, msg: UInt32) -> None:

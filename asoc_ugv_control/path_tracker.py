@@ -333,6 +333,7 @@ class PathTracker:
         self._progress = ProgressChecker(config.required_movement_radius, config.movement_time_allowance)
         self._status = IDLE
         self._base_status = IDLE  # the status a valid state brings back after stale_odometry
+        self._prefetched: tuple[Trajectory, float, Reference] | None = None  # (trajectory, t, its sample)
 
     # -- state -----------------------------------------------------------------------------------
 
@@ -476,12 +477,32 @@ class PathTracker:
         traj = self._trajectory
         if traj is not None:
             out.t = t = (now_ns - self._t0_ns) * 1e-9
-            out.reference = traj.sample(t, hold=self.config.sample_hold)
+            out.reference = self._sample(traj, t)
             if not self._complete:
                 self._check_goal(now_ns, t, pose, velocity, out)
         if self._stop is not None:
             out.reference = self._stop.sample((now_ns - self._stop_t0_ns) * 1e-9)
         return out
+
+    def prefetch(self, now_ns: int) -> None:
+        """Sample the reference of a coming tick at ``now_ns`` [ns] ahead of it.
+
+        The lock-step controller calls it when the first half of a state (``/joint_states``)
+        has come, so that the sampling is done while ``/odom`` is on its way. :meth:`update`
+        uses the sample only if it is of the same trajectory and time (a new path, a restart
+        or another time: sampled anew), so the result is the same either way.
+        """
+        traj = self._trajectory
+        if traj is not None and self._pending is None and self._stop is None:
+            t = (now_ns - self._t0_ns) * 1e-9
+            self._prefetched = (traj, t, traj.sample(t, hold=self.config.sample_hold))
+
+    def _sample(self, traj: Trajectory, t: float) -> Reference:
+        """``traj.sample(t)`` (with the configured hold), or its prefetched value."""
+        cached, self._prefetched = self._prefetched, None
+        if cached is not None and cached[0] is traj and cached[1] == t:
+            return cached[2]
+        return traj.sample(t, hold=self.config.sample_hold)
 
     def no_state(self, why: str, *, building: bool = False) -> Output:
         """One tick without a valid state (``why``): zero torque; abort a path being tracked.

@@ -419,3 +419,32 @@ def test_read_state_says_why_there_is_none() -> None:
     msg.velocity = velocity[:-1]
     short = read_state(odom, _joints(msg), jm, T0, 0.25)
     assert short == NoState("joint_states without positions or velocities for every joint", malformed=True)
+
+
+# -- prefetched reference (lock-step: sampled when /joint_states comes, before /odom) ----------------
+
+
+def test_a_prefetched_reference_is_the_one_update_samples() -> None:
+    plain, early = _tracker(), _tracker()
+    _tracking(plain)
+    _tracking(early)
+    for k in range(1, 12):
+        now = T0 + k * 5_000_000
+        early.prefetch(now)
+        a, b = plain.update(now, AT_START), early.update(now, AT_START)
+        for field in ("position", "velocity", "acceleration"):
+            assert np.array_equal(getattr(a.reference, field), getattr(b.reference, field))
+    early.prefetch(T0 + 100 * 5_000_000)  # another time than the tick's: sampled anew
+    a, b = plain.update(T0 + 60_000_000, AT_START), early.update(T0 + 60_000_000, AT_START)
+    np.testing.assert_array_equal(a.reference.position, b.reference.position)  # type: ignore[union-attr]
+    assert 0.0 < b.reference.position[0] < 0.1  # type: ignore[union-attr]  # 60 ms into the 1 s line
+
+
+def test_a_prefetched_reference_of_the_old_path_is_not_used_for_a_new_one() -> None:
+    tracker = _tracker()
+    _tracking(tracker)
+    tracker.prefetch(T0 + 500_000_000)  # halfway along LINE
+    tracker.set_path(np.array([(0.0, 0.0, 0.0), (0.0, -2.0, 0.0)]), UNTIMED)  # a new path from the same start
+    out = tracker.update(T0 + 500_000_000, AT_START)
+    assert out.started
+    np.testing.assert_allclose(out.reference.position, [0.0, 0.0, 0.0], atol=1e-12)  # type: ignore[union-attr]
