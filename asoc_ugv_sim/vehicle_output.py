@@ -97,11 +97,14 @@ class VehicleOutput:
         cph, sph = math.cos(phi), math.sin(phi)
         vx, vy, w = float(vel[0]), float(vel[1]), float(vel[2])
         # joint states: rates from the model's kinematics at this state, eqs. (1)-(2)
-        self.pub_joints.publish(self._joints.fill(stamp_ns, slot.joint_values()))
-        # ground truth, twist in base_link (REP 105); with the joint states first: what a lock-step
-        # controller waits for goes out before the rest (which it takes while the physics runs)
-        self.pub_odom.publish(self._odom.fill(stamp_ns, _odometry_values(
-            self._odom_values, (pose[0], pose[1], phi), (cph * vx + sph * vy, -sph * vx + cph * vy, w))))
+        joints = self._joints.fill(stamp_ns, slot.joint_values())
+        # ground truth, twist in base_link (REP 105)
+        odom = self._odom.fill(stamp_ns, _odometry_values(
+            self._odom_values, (pose[0], pose[1], phi), (cph * vx + sph * vy, -sph * vx + cph * vy, w)))
+        # What a lock-step controller waits for goes out first, back to back (it takes the joint
+        # states while /odom comes, so it does not sleep in between); the rest while it computes.
+        self.pub_joints.publish(joints)
+        self.pub_odom.publish(odom)
         odo = slot.odometry
         timed = bool(odo.output.period_ns or odo.output.latency_ns)  # samples of their own: never decimated
         if timed or number % self.wheel_odom_every == 0:
