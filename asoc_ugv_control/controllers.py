@@ -94,6 +94,7 @@ class _TorqueController:
         self.saturation_count = 0  # wheel torque values clipped to torque_limit so far
         self._x = np.zeros(model.nx)  # state handed to the model (wheel angles unused, left 0)
         self._pose, self._velocity, self._alpha, _ = model.split(self._x)  # views into _x
+        self._measured = self._x[: 6 + model.n]  # pose, velocity, alpha (a view)
         self._e = np.empty(3)
         self._edot = np.empty(3)
 
@@ -132,7 +133,7 @@ class _TorqueController:
                 f"wheel_speeds ({2 * n},) and a Reference of (3,) arrays: {exc}"
             )
             raise ValueError(msg) from None
-        if not all_finite(self._pose, self._velocity, self._alpha, omega):
+        if not all_finite(self._measured, omega):  # (pose, velocity and alpha: one view of _x)
             msg = "controller input is not finite (pose, velocity, alpha or wheel speeds)"
             raise ValueError(msg)
         if not all_finite(pd, vd, ad):

@@ -16,9 +16,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from asoc_ugv_sim import interface
-from asoc_ugv_sim.conversions import quaternion_to_yaw
+from asoc_ugv_sim.conversions import MIN_QUATERNION_NORM, quaternion_to_yaw
 from asoc_ugv_sim.model import all_finite
 from asoc_ugv_sim.state_codec import JointSample, OdometrySample
 
@@ -114,11 +115,41 @@ def _yaw(odom: OdometrySample | None, joints: JointSample | None, joints_map: Jo
         return NoState(f"odometry orientation: {exc}")
 
 
+@njit(cache=True, nogil=True)
+def _measure(odom, positions, velocities, swivel_idx, wheel_idx, pose, velocity, alpha, wheels):  # noqa: ANN001, ANN202, PLR0917 (numba kernel: untyped positional arrays)
+    """:func:`read_state`'s arithmetic compiled: fills the four arrays; returns False if anything is unusable.
+
+    ``odom`` (9,): X, Y, the quaternion x, y, z, w, body v_x, v_y, w_z. The yaw is
+    ``quaternion_to_yaw``'s, operation for operation (the same float); False for a
+    non-finite or zero-norm quaternion or a non-finite value (the Python path then says why).
+    """
+    qx, qy, qz, qw = odom[2], odom[3], odom[4], odom[5]
+    norm = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+    if not (math.isfinite(norm) and norm >= MIN_QUATERNION_NORM):
+        return False
+    qx, qy, qz, qw = qx / norm, qy / norm, qz / norm, qw / norm
+    yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+    c, s = math.cos(yaw), math.sin(yaw)
+    vx, vy = odom[6], odom[7]
+    pose[0], pose[1], pose[2] = odom[0], odom[1], yaw
+    velocity[0], velocity[1], velocity[2] = c * vx - s * vy, s * vx + c * vy, odom[8]
+    ok = True
+    for j in range(3):
+        ok = ok and math.isfinite(pose[j]) and math.isfinite(velocity[j])
+    for i in range(swivel_idx.shape[0]):
+        alpha[i] = positions[swivel_idx[i]] + yaw
+        ok = ok and math.isfinite(alpha[i])
+    for i in range(wheel_idx.shape[0]):
+        wheels[i] = velocities[wheel_idx[i]]
+        ok = ok and math.isfinite(wheels[i])
+    return ok
+
+
 def read_state(
     odom: OdometrySample | None, joints: JointSample | None, joints_map: JointMap, now_ns: int,
     timeout: float | None,
 ) -> MeasuredState | NoState:
-    """Read the measured state from the latest messages.
+    """Read the measured state from the latest messages (compiled; why there is none: :func:`_read_state`).
 
     Parameters
     ----------
@@ -131,6 +162,25 @@ def read_state(
     timeout : float or None
         [s] the oldest stamp accepted (None: no age check, as in lock-step).
     """
+    if odom is None or joints is None or not joints_map.ok or timeout is not None:
+        return _read_state(odom, joints, joints_map, now_ns, timeout)
+    n = joints_map.swivel_idx.shape[0]
+    count = len(joints_map.names)
+    if joints.position.shape[0] != count or joints.velocity.shape[0] != count:
+        return _read_state(odom, joints, joints_map, now_ns, timeout)
+    pose, velocity, alpha, wheels = np.empty(3), np.empty(3), np.empty(n), np.empty(2 * n)
+    values = np.array((*odom.position[:2], *odom.orientation, *odom.linear[:2], odom.angular[2]))
+    if _measure(values, joints.position, joints.velocity, joints_map.swivel_idx, joints_map.wheel_idx,
+                pose, velocity, alpha, wheels):
+        return MeasuredState(pose=pose, velocity=velocity, alpha=alpha, wheel_speeds=wheels)
+    return _read_state(odom, joints, joints_map, now_ns, timeout)
+
+
+def _read_state(
+    odom: OdometrySample | None, joints: JointSample | None, joints_map: JointMap, now_ns: int,
+    timeout: float | None,
+) -> MeasuredState | NoState:
+    """:func:`read_state` in Python: the same state, and the reason when there is none."""
     yaw = _yaw(odom, joints, joints_map, now_ns, timeout)
     if isinstance(yaw, NoState):
         return yaw

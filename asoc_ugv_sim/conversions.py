@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 __all__ = [
+    "MIN_QUATERNION_NORM",
     "PathConversionError",
     "ns_to_stamp",
     "path_to_poses",
@@ -26,7 +27,7 @@ __all__ = [
 ]
 
 
-_MIN_NORM = 1e-9  # [-] a quaternion shorter than this has no direction
+MIN_QUATERNION_NORM = 1e-9  # [-] a quaternion shorter than this has no direction
 
 
 class PathConversionError(ValueError):
@@ -51,7 +52,7 @@ def quaternion_to_yaw(x: float, y: float, z: float, w: float) -> float:
     if not math.isfinite(norm):
         msg = f"quaternion ({x}, {y}, {z}, {w}) is not finite"
         raise ValueError(msg)
-    if norm < _MIN_NORM:
+    if norm < MIN_QUATERNION_NORM:
         msg = f"quaternion ({x}, {y}, {z}, {w}) has zero norm"
         raise ValueError(msg)
     x, y, z, w = x / norm, y / norm, z / norm, w / norm
@@ -118,7 +119,7 @@ def poses_from_arrays(xy: np.ndarray, quat: np.ndarray, stamps_ns: np.ndarray) -
         i = int(np.argmax(bad))
         raise PathConversionError(f"pose {i}: position ({xy[i, 0]}, {xy[i, 1]}) is not finite")
     norm = np.sqrt(np.einsum("ij,ij->i", quat, quat)) if n else np.empty(0)
-    bad_q = ~np.isfinite(norm) | (norm < _MIN_NORM)
+    bad_q = ~np.isfinite(norm) | (norm < MIN_QUATERNION_NORM)
     if bad_q.any():
         i = int(np.argmax(bad_q))
         x, y, z, w = quat[i]

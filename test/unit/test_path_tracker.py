@@ -448,3 +448,21 @@ def test_a_prefetched_reference_of_the_old_path_is_not_used_for_a_new_one() -> N
     out = tracker.update(T0 + 500_000_000, AT_START)
     assert out.started
     np.testing.assert_allclose(out.reference.position, [0.0, 0.0, 0.0], atol=1e-12)  # type: ignore[union-attr]
+
+
+def test_compiled_read_state_is_the_python_one_bit_for_bit() -> None:
+    from asoc_ugv_control.state_input import _read_state
+    from asoc_ugv_sim.cdr_templates import joint_state_template, odometry_template
+
+    rng = np.random.default_rng(3)
+    jm = JointMap(N)
+    odom_t, joints_t = odometry_template(), joint_state_template(N)
+    for _ in range(500):
+        v, q = rng.normal(scale=10.0, size=5), rng.normal(size=2)
+        odom = decode_odometry(odom_t.fill(T0, [v[0], v[1], q[0], q[1], v[2], v[3], v[4]]))
+        joints = decode_joint_state(joints_t.fill(T0, rng.normal(scale=30.0, size=9 * N)))
+        assert jm.match_sample(joints) is None
+        fast, slow = read_state(odom, joints, jm, T0, None), _read_state(odom, joints, jm, T0, None)
+        assert isinstance(fast, MeasuredState)
+        for field in ("pose", "velocity", "alpha", "wheel_speeds"):
+            assert np.array_equal(getattr(fast, field), getattr(slow, field))
