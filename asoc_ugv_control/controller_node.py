@@ -326,6 +326,7 @@ class ControllerNode(Node):
         self._stats = ControlStats()
         self.velocity = VelocityCommand(cfg.velocity_limits())
         self._now_ns = 0  # [ns] the last control time
+        self._period_ns = round(cfg.period * 1e9)  # [ns] control period (lock-step: the simulator's, if they agree)
 
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         # Publishers keep history_depth samples so that a slow reader (a recorder on a loaded
@@ -398,8 +399,6 @@ class ControllerNode(Node):
         if error is not None:
             self.get_logger().error(error)
         self._joints = msg
-        if self.config.lockstep and (self._odom is None or self._odom.stamp_ns != msg.stamp_ns):
-            self.tracker.prefetch(msg.stamp_ns)  # the reference of this state's tick, while /odom comes
         self._answer_lockstep()
 
     def _on_resets(self, msg: UInt32) -> None:
@@ -524,6 +523,8 @@ class ControllerNode(Node):
             self._publish_torque(self._zero)
             return
         self._publish_torque(tau)
+        if self.config.lockstep:  # the next state's reference, while the simulator steps (used if the time matches)
+            self.tracker.prefetch(now_ns + self._period_ns)
         self.action.feedback(now_ns, state.pose, speed)
         # Stamped with the state's time, not the tick's: the reference is what the state of that
         # stamp was compared with (in wall mode the latest /odom is up to one publish period older

@@ -487,10 +487,10 @@ class PathTracker:
     def prefetch(self, now_ns: int) -> None:
         """Sample the reference of a coming tick at ``now_ns`` [ns] ahead of it.
 
-        The lock-step controller calls it when the first half of a state (``/joint_states``)
-        has come, so that the sampling is done while ``/odom`` is on its way. :meth:`update`
-        uses the sample only if it is of the same trajectory and time (a new path, a restart
-        or another time: sampled anew), so the result is the same either way.
+        The lock-step controller calls it for the next state's time right after publishing a
+        command, so that the sampling is done while the simulator steps. :meth:`update` uses
+        the sample only if it is of the same trajectory and time (a new path, a restart or
+        another time: sampled anew), so the result is the same either way.
         """
         traj = self._trajectory
         if traj is not None and self._pending is None and self._stop is None:
