@@ -22,7 +22,7 @@ from tf2_msgs.msg import TFMessage
 from . import interface
 from .conversions import ns_to_stamp
 from .model import AsocModel
-from .transforms import Transform, static_transforms, vehicle_transforms
+from .transforms import Transform, static_transforms, transform_values, vehicle_transforms
 from .urdf import UrdfError, vehicle_urdf
 
 __all__ = ["SerializedTf", "TfOutput", "fill_tf", "tf_message"]
@@ -86,11 +86,15 @@ class SerializedTf:
 
     def fill(self, stamp_ns: int, transforms: Sequence[Transform]) -> bytes:
         """Return the message (same frames as at construction) stamped ``stamp_ns`` with these transforms."""
-        self._i4[self._stamp_index] = divmod(int(stamp_ns), 1_000_000_000)
         values = self._values
         for k, t in enumerate(transforms):
             values[k, :3] = t.translation
             values[k, 3:] = t.rotation
+        return self.fill_values(stamp_ns, values)
+
+    def fill_values(self, stamp_ns: int, values: np.ndarray) -> bytes:
+        """Return the message stamped ``stamp_ns`` with ``values`` (transforms, 7): translation, rotation of each."""
+        self._i4[self._stamp_index] = divmod(int(stamp_ns), 1_000_000_000)
         self._f8[self._value_index] = values
         return bytes(self._buf)
 
@@ -127,9 +131,10 @@ class TfOutput:
             TFMessage, interface.TF_TOPIC, QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
         )
         self._cdr = SerializedTf(vehicle_transforms(model, model.initial_state(), prefix=prefix))
+        self._values = np.empty((3 * model.n + 1, 7))
 
     def publish(self, stamp_ns: int, x: np.ndarray, base_pose: np.ndarray | None) -> None:
         """Publish /tf at state ``x``; ``base_pose`` (X, Y, phi) replaces the state's pose in ``odom`` unless None."""
-        transforms = vehicle_transforms(self._model, x, base_pose=base_pose, prefix=self._prefix)
-        self._pub.publish(self._cdr.fill(stamp_ns, transforms))
+        values = transform_values(self._model, x, self._values, base_pose=base_pose, prefix=self._prefix)
+        self._pub.publish(self._cdr.fill_values(stamp_ns, values))
 

@@ -38,6 +38,7 @@ __all__ = [
     "odom_transform",
     "static_transforms",
     "swivel_mount",
+    "transform_values",
     "vehicle_transforms",
     "wheel_mount",
 ]
@@ -157,3 +158,34 @@ def vehicle_transforms(
     pose, _, _, wheels = model.split(x)
     odom = odom_transform(pose if base_pose is None else base_pose, prefix)
     return [odom, *joint_transforms(model.params, model.swivel_angles(x), wheels, prefix)]
+
+
+def transform_values(model: AsocModel, x: np.ndarray, out: np.ndarray, *, base_pose: np.ndarray | None = None,
+                     prefix: str = "") -> np.ndarray:
+    """:func:`vehicle_transforms`' numbers without the tuples: ``out`` (3n + 1, 7) of translation and rotation.
+
+    Row ``k`` is transform ``k`` of :func:`vehicle_transforms` (``odom -> base_link``, then the
+    joints): its translation (x, y, z) [m] and rotation (x, y, z, w), the same floats, computed
+    with whole-array operations (the simulator's /tf of every state: about a fifth of the cost).
+    """
+    pose, _, _, wheels = model.split(x)
+    base = pose if base_pose is None else base_pose
+    n = model.n
+    half = 0.5 * float(wrap_angle(float(base[2])))
+    out[0] = (float(base[0]), float(base[1]), 0.0, 0.0, 0.0, math.sin(half), math.cos(half))
+    joint_half = 0.5 * np.asarray(wrap_angle(np.concatenate((model.swivel_angles(x), wheels))))
+    sin, cos = np.sin(joint_half), np.cos(joint_half)
+    out[1:, :3] = _joint_translations(model.params, prefix)
+    out[1:, 3:6] = 0.0
+    out[1 : 1 + n, 5] = sin[:n]  # swivels: about z
+    out[1 + n :, 4] = sin[n:]  # wheels: about the axle y
+    out[1:, 6] = cos
+    return out
+
+
+@functools.lru_cache(maxsize=16)
+def _joint_translations(params: VehicleParams, prefix: str) -> np.ndarray:
+    """The joints' translations (3n, 3) [m], in joint order (read-only)."""
+    out = np.array([mount for _, _, mount in _joint_frames(params, prefix)], dtype=float)
+    out.flags.writeable = False
+    return out

@@ -138,3 +138,24 @@ def test_base_pose_replaces_the_ground_truth() -> None:
     np.testing.assert_allclose(odom.rotation, (0.0, 0.0, math.sin(-1.5), math.cos(-1.5)), atol=1e-15)
     truth = vehicle_transforms(model, x)[0]
     assert truth.translation == (1.3, -0.7, 0.0)
+
+
+@pytest.mark.parametrize("params", [TABLE2, ODD])
+def test_transform_values_are_vehicle_transforms_bit_for_bit(params: VehicleParams) -> None:
+    from asoc_ugv_sim.tf_output import SerializedTf
+    from asoc_ugv_sim.transforms import transform_values
+
+    model = AsocModel(params)
+    rng = np.random.default_rng(8)
+    out = np.empty((3 * model.n + 1, 7))
+    cdr = SerializedTf(vehicle_transforms(model, model.initial_state(), prefix="r1/"))
+    for k in range(100):
+        x = model.initial_state(pose=tuple(rng.normal(scale=20.0, size=3)), velocity=tuple(rng.normal(size=3)),
+                                caster_headings=rng.normal(scale=20.0, size=model.n))
+        x[6 + model.n :] = rng.normal(scale=100.0, size=2 * model.n)
+        base = rng.normal(scale=5.0, size=3) if k % 2 else None
+        transforms = vehicle_transforms(model, x, base_pose=base, prefix="r1/")
+        expected = np.array([(*t.translation, *t.rotation) for t in transforms])
+        got = transform_values(model, x, out, base_pose=base, prefix="r1/")
+        assert np.array_equal(got.view(np.int64), expected.view(np.int64))
+        assert cdr.fill_values(123, got) == cdr.fill(123, transforms)
