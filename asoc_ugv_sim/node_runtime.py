@@ -47,6 +47,7 @@ import signal
 import sys
 import tempfile
 import textwrap
+import time
 import types
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
@@ -314,6 +315,9 @@ def executor_kind() -> str:
     return kind
 
 
+_OK_PERIOD = 0.05  # [s] how often the spin loop asks whether the context still runs
+
+
 def _spin(node: Any, stop: Any, *, events: bool = True) -> None:
     """Spin ``node`` until ``stop`` or the node's ``done`` future is done, or the context ends.
 
@@ -330,8 +334,14 @@ def _spin(node: Any, stop: Any, *, events: bool = True) -> None:
     done = getattr(node, "done", None)
     executor = (EventsExecutor if events else SingleThreadedExecutor)(context=node.context)
     executor.add_node(node)
+    next_check = 0.0  # [s] monotonic time of the next context check (rclpy.ok costs 2 us; 3-5 callbacks a period)
     try:
-        while rclpy.ok(context=node.context) and not stop.done() and not (done is not None and done.done()):
+        while not stop.done() and (done is None or not done.done()):
+            now = time.monotonic()
+            if now >= next_check:
+                if not rclpy.ok(context=node.context):
+                    break
+                next_check = now + _OK_PERIOD
             executor.spin_once(timeout_sec=0.1)
     finally:
         executor.remove_node(node)
