@@ -162,8 +162,10 @@ def read_state(
     timeout : float or None
         [s] the oldest stamp accepted (None: no age check, as in lock-step).
     """
-    if odom is None or joints is None or not joints_map.ok or timeout is not None:
+    if odom is None or joints is None or not joints_map.ok:
         return _read_state(odom, joints, joints_map, now_ns, timeout)
+    if timeout is not None and (now_ns - min(odom.stamp_ns, joints.stamp_ns)) * 1e-9 > timeout:
+        return _read_state(odom, joints, joints_map, now_ns, timeout)  # (too old: it says how old)
     n = joints_map.swivel_idx.shape[0]
     count = len(joints_map.names)
     if joints.position.shape[0] != count or joints.velocity.shape[0] != count:

@@ -27,7 +27,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String
+from std_msgs.msg import Float64MultiArray, String
 
 from asoc_ugv_control.controller_node import ControllerConfig, ControllerNode
 from asoc_ugv_control.send_path import PathFileError, load_poses, timed_stamps
@@ -371,3 +371,22 @@ def test_lockstep_builds_paths_at_the_tick(context: Context) -> None:
         assert ctl.tracker.status == "tracking"
     finally:
         ctl.destroy_node()
+
+
+def test_simulator_rejects_a_command_that_does_not_decode(context: Context) -> None:
+    from asoc_ugv_sim.cdr_templates import float64_array_template
+
+    sim = SimulatorNode(context=context, parameter_overrides=vehicle_overrides(
+        {"time_mode": "lockstep", "log_period": 0.0}))
+    try:
+        good = float64_array_template(8).fill(0, np.full(8, 0.5))
+        sim._on_command(0, good[:20])  # truncated: rejected like one of the wrong length, the period runs
+        assert sim.fleet.slots[0].gate.rejected_length == 1
+        assert sim.fleet.periods == 1
+        np.testing.assert_array_equal(sim.fleet.slots[0].applied, np.zeros(8))  # zero torque for that period
+        sim._on_command(0, good)  # raw, as from DDS
+        sim._on_command(0, Float64MultiArray(data=[0.5] * 8))  # a message object (tools, tests) works too
+        assert sim.fleet.slots[0].gate.accepted == 2
+        assert sim.fleet.periods == 3
+    finally:
+        sim.destroy_node()

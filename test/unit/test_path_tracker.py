@@ -462,7 +462,8 @@ def test_compiled_read_state_is_the_python_one_bit_for_bit() -> None:
         odom = decode_odometry(odom_t.fill(T0, [v[0], v[1], q[0], q[1], v[2], v[3], v[4]]))
         joints = decode_joint_state(joints_t.fill(T0, rng.normal(scale=30.0, size=9 * N)))
         assert jm.match_sample(joints) is None
-        fast, slow = read_state(odom, joints, jm, T0, None), _read_state(odom, joints, jm, T0, None)
+        timeout = 0.25 if rng.random() < 0.5 else None  # timer mode (fresh state) or lock-step
+        fast, slow = read_state(odom, joints, jm, T0, timeout), _read_state(odom, joints, jm, T0, timeout)
         assert isinstance(fast, MeasuredState)
         for field in ("pose", "velocity", "alpha", "wheel_speeds"):
             assert np.array_equal(getattr(fast, field), getattr(slow, field))
