@@ -59,7 +59,10 @@ def test_empty_path_at_3_m_s_stops_in_v_squared_over_2a(processes: Processes) ->
         pub = probe.publisher(PathMsg, "/path", LATCHED)
         assert wait(lambda: pub.get_subscription_count() > 0, 60.0), processes.dump_logs()
         pub.publish(_line(200.0))
-        assert wait(lambda: len(odom) > 0 and odom.last()[3] > 2.95, 60.0), processes.dump_logs()
+        # at cruise speed: the reference at 3 m/s (a lock-step run at 10x real time covers the last
+        # 25 ms of the ramp in the probe's few milliseconds of reaction: waiting for the measured
+        # speed near 3 m/s would let the stop begin on the ramp)
+        assert wait(lambda: len(refs) > 0 and refs.last()[3] > 2.99, 60.0), processes.dump_logs()
         pub.publish(make_path([]))
         assert wait(lambda: status.last() == "idle", 20.0), status.messages
         assert wait(lambda: len(odom) > 0 and odom.last()[3] < 1e-3, 30.0), odom.last()
