@@ -5,7 +5,7 @@ started as a user starts them (``<node> --ros-args --params-file FILE``). A node
 exit non-zero within a bounded time, before it publishes anything, with a message that
 names the parameter (or the file) and without a Python traceback (a start-up error is
 the user's, not the program's). All cases start in parallel (each node start is about a
-second of CPU), each with a 30 s limit; a node still running then is a failure (it
+second of CPU), with a 120 s limit for all; a node still running then is a failure (it
 accepted the file) and is stopped.
 
 The validation rules themselves (every field, every rule) are tested without ROS in
@@ -67,10 +67,14 @@ def _params_file(tmp: Path, case: str) -> Path:
 
 def _run_all(commands: dict[tuple[str, str], tuple[list[str], str]], tmp: Path, env: dict[str, str],
              ) -> dict[tuple[str, str], tuple[int | None, str, float, str]]:
-    """Start every command at once and see how each ends (30 s limit; the running ones are then stopped).
+    """Start every command at once and see how each ends (120 s limit; the running ones are then stopped).
+
+    The limit is for the start-up of all of them at once (36 Python processes on 2 cores took
+    over 30 s on a slow moment of the CI machine); a node that takes its file logs its start-up
+    line and is counted as running as soon as it does.
 
     ``commands``: (case, node) -> (argv, params file). Returns (case, node) -> (exit code, or
-    None if it started up or still runs after 30 s; output; seconds; params file).
+    None if it started up or still runs after 120 s; output; seconds; params file).
     """
     procs = {}
     for key, (argv, path) in commands.items():
@@ -81,7 +85,7 @@ def _run_all(commands: dict[tuple[str, str], tuple[list[str], str]], tmp: Path, 
                 start_new_session=True,
             ), time.monotonic(), log, path)
     out = {}
-    deadline = time.monotonic() + 30.0
+    deadline = time.monotonic() + 120.0
     # the start-up log line (logger `simulator` or `robot1.simulator`): the node accepted its parameters
     started = ("]: simulator: ", "]: controller: ")
     try:
@@ -113,7 +117,7 @@ def _run_all(commands: dict[tuple[str, str], tuple[list[str], str]], tmp: Path, 
 def outcomes(
     tmp_path_factory: pytest.TempPathFactory, ros_env_module: dict[str, str]
 ) -> dict[tuple[str, str], tuple[int | None, str, float, str]]:
-    """(case, node) -> (exit code, or None if it started up or still runs after 30 s; output; seconds; params file)."""
+    """(case, node) -> (exit code, or None if it started up or still runs after 120 s; output; seconds; params file)."""
     tmp = tmp_path_factory.mktemp("params")
     commands = {}
     for case in CASES:
