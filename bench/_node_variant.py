@@ -1,5 +1,11 @@
 """Run a node's ``main`` with a runtime variant: the benchmarks' what-if experiments.
 
+The nodes (simulator, controller, recorder) have since adopted both variants
+(``node_runtime._spin`` spins the EventsExecutor and freezes the collector; they no longer
+call ``rclpy.spin``), so for them ``gc_freeze`` and ``events`` change nothing: the variants
+measure code that still spins with ``rclpy.spin`` (an older source tree). The lock-step
+what-ifs of the current nodes are in ``_whatif.py``.
+
 Not part of the nodes: this wraps them, unchanged, to measure what a change
 would buy before anyone makes it. Usage (by ``bench_nodes.py --variant``)::
 

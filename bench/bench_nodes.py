@@ -39,6 +39,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import _whatif
 import numpy as np
 from _common import print_header, time_call
 from _ros import BIN, CONFIG, Procs, percentiles, ros_env
@@ -245,6 +246,8 @@ class Monitor:
 
 _MODULES = {"simulator": "asoc_ugv_sim.simulator_node", "controller": "asoc_ugv_control.controller_node"}
 VARIANT = "stock"  # set from --variant: see _node_variant.py and _node_argv
+TIMELINE_DIR = Path(tempfile.gettempdir())  # variant timeline: where the nodes save their marks (set per run)
+_WHATIF = ("timeline", "null_simulator", "null_controller")  # variants of _whatif.py
 # Runs a node's main from another source tree (argv: tree, module, program name, args): the code before a change,
 # measured in the same run as the code after it. The editable install's finder goes first, so it is removed.
 _TREE_LAUNCHER = (
@@ -263,13 +266,21 @@ def _node_argv(name: str, namespace: str, params: list[str]) -> list[str]:
     (``gc_freeze``, ``events``), parameters ``NAME:=VALUE`` for both nodes or
     ``NODE:NAME:=VALUE`` for one (rcl's node-qualified form), ``tree=DIR``: the nodes'
     code from the source tree DIR (e.g. ``git archive`` of the commit before a change), and
-    ``env:NAME=VALUE``: an environment variable of both nodes (through ``env(1)``).
+    ``env:NAME=VALUE``: an environment variable of both nodes (through ``env(1)``), ``pin``:
+    the simulator on the first CPU, the controller on the last (through ``taskset(1)``), and
+    ``timeline``: the nodes with marks at the points of the round trip, and ``null_simulator``,
+    ``null_controller``: that node's own work per lock-step period removed, its messages kept
+    (``_whatif.py``; lock-step only: where a period goes).
     """
-    items = [v for v in VARIANT.split(",") if v and not v.startswith("env:")]
+    items = [v for v in VARIANT.split(",") if v and not v.startswith("env:") and v not in ("pin", *_WHATIF)]
     extra = [v for v in items if ":=" in v]
     tree = next((v.split("=", 1)[1] for v in items if v.startswith("tree=")), None)
     runtime = [v for v in items if ":=" not in v and not v.startswith("tree=") and v != "stock"]
-    if tree is not None:
+    whatif = [m for m in ("timeline", f"null_{name}") if m in VARIANT.split(",")]
+    if whatif:  # the node patched from outside (_whatif.py)
+        modes = ",".join("null" if m.startswith("null_") else m for m in whatif)
+        argv = [sys.executable, str(SCRIPT.parent / "_whatif.py"), modes, str(TIMELINE_DIR), _MODULES[name], name]
+    elif tree is not None:
         argv = [sys.executable, "-c", _TREE_LAUNCHER, tree, _MODULES[name], name]
     elif runtime:
         argv = [sys.executable, str(SCRIPT.parent / "_node_variant.py"), ",".join(runtime), _MODULES[name]]
@@ -278,6 +289,8 @@ def _node_argv(name: str, namespace: str, params: list[str]) -> list[str]:
     environment = [v[4:] for v in VARIANT.split(",") if v.startswith("env:")]
     if environment:
         argv = ["env", *environment, *argv]
+    if "pin" in VARIANT.split(","):  # each node on a CPU of its own: the simulator the first, the controller the last
+        argv = ["taskset", "-c", "0" if name == "simulator" else str((os.cpu_count() or 1) - 1), *argv]
     argv += ["--ros-args", "--params-file", str(CONFIG), "-r", f"__ns:={namespace}"]
     for p in [*params, *extra]:
         argv += ["-p", p]
@@ -632,7 +645,9 @@ def run_lockstep(
     monitor: Monitor, env: dict[str, str], namespace: str, log_dir: Path, duration: float
 ) -> dict[str, Any]:
     """Run the lock-step closed loop as fast as it goes (part 4)."""
+    global TIMELINE_DIR  # noqa: PLW0603  (the variant timeline's marks of this run)
     monitor.reset()
+    TIMELINE_DIR = log_dir / "lockstep"
     with Procs(log_dir / "lockstep", env) as procs:
         sim = procs.start("simulator", _node_argv("simulator", namespace, [
             "time_mode:=lockstep", "physics_rate:=1000.0", f"lockstep_period:={LOCKSTEP_PERIOD}"]))
@@ -651,6 +666,9 @@ def run_lockstep(
             name = procs.dead()[0]
             raise BenchFailure(f"{name} died during the window:\n{procs.log(name)}")
         out["status_at_end"] = monitor.status
+    marks = [TIMELINE_DIR / f"{name}.npy" for name in ("simulator", "controller")]
+    if all(path.exists() for path in marks):  # (variant timeline)
+        out["timeline"] = _whatif.breakdown(*(np.load(path) for path in marks))
     sim_t = _diag_series(monitor.diag.get("simulator", []), t0, t1 + 0.5, "sim_time_s")
     if len(sim_t) >= 2:
         out["speed"] = (sim_t[-1][1] - sim_t[0][1]) / (sim_t[-1][0] - sim_t[0][0])
@@ -682,6 +700,12 @@ def print_lockstep(r: dict[str, Any]) -> None:
     print(f"CPU: simulator {r['cpu_simulator_pct']:.1f} %, controller {r['cpu_controller_pct']:.1f} %, monitor "
           f"{r['cpu_monitor_pct']:.1f} % (machine busy {r['cpu_machine_pct']:.0f} % of {100 * r['cores']} %); "
           f"controller compute() mean {r['compute_mean_ms'] * 1e3:.1f} us; status at the end: {r['status_at_end']}")
+    if "timeline" in r:
+        periods, legs, period = r["timeline"]
+        print(f"where a period goes (medians over {periods} periods of the whole run; the median period "
+              f"{period:.0f} us):")
+        for leg, us in zip(_whatif.LEGS, legs, strict=True):
+            print(f"  {leg:55s} {us:7.1f} us")
     print()
 
 
@@ -739,7 +763,9 @@ def main(argv: list[str] | None = None) -> int:  # noqa: PLR0912, PLR0915 (the o
     p.add_argument("--variant", action="append", default=None,
                    help="what-if variant of the nodes, a comma-joined list of: stock, gc_freeze, events "
                    "(bench/_node_variant.py); node parameters NAME:=VALUE (both nodes) or NODE:NAME:=VALUE (one); "
-                   "tree=DIR (the nodes' code from the source tree DIR, e.g. the commit before a change); repeat to "
+                   "tree=DIR (the nodes' code from the source tree DIR, e.g. the commit before a change); "
+                   "env:NAME=VALUE (an environment variable of both nodes); pin (a CPU per node); timeline, "
+                   "null_simulator, null_controller (where a lock-step period goes, bench/_whatif.py); repeat to "
                    "compare variants in one run, alternating (default: stock, the console scripts as installed)")
     p.add_argument("--rounds", type=int, default=1, help="with several variants: rounds of alternation (default 1)")
     p.add_argument("--role", choices=("orchestrator", "probe"), default="orchestrator", help=argparse.SUPPRESS)
