@@ -47,7 +47,7 @@ LEGS = (
     "DDS: command out to command taken",
 )
 
-_buf = np.zeros((1_000_000, 2), dtype=np.int64)
+_buf = np.zeros((0, 2), dtype=np.int64)  # the marks (mode timeline: room for 10^6, about 70 s of lock-step)
 _count = [0]
 
 
@@ -200,6 +200,8 @@ def main() -> int:
     module = importlib.import_module(target)
     simulator = target.endswith("simulator_node")
     if "timeline" in modes.split(","):
+        global _buf  # noqa: PLW0603  (allocated only when marking)
+        _buf = np.zeros((1_000_000, 2), dtype=np.int64)
         (_instrument_simulator if simulator else _instrument_controller)()
         atexit.register(lambda: np.save(f"{out_dir}/{program}.npy", _buf[: _count[0]]))
     if "null" in modes.split(","):
