@@ -97,6 +97,11 @@ def odom_pose(odom: OdometrySample | None) -> np.ndarray | None:
     return pose if np.isfinite(pose).all() else None
 
 
+def _age(odom: OdometrySample, joints: JointSample, now_ns: int) -> float:
+    """[s] the age at ``now_ns`` of the older of the two messages."""
+    return (now_ns - min(odom.stamp_ns, joints.stamp_ns)) * 1e-9
+
+
 def _yaw(odom: OdometrySample | None, joints: JointSample | None, joints_map: JointMap, now_ns: int,
          timeout: float | None) -> float | NoState:
     """Check that there are messages, fresh and with every joint; return the odometry's yaw [rad]."""
@@ -104,11 +109,9 @@ def _yaw(odom: OdometrySample | None, joints: JointSample | None, joints_map: Jo
         return NoState("no odometry or joint states yet")
     if not joints_map.ok:
         return NoState("joint_states lacks joints of this vehicle")
-    if timeout is not None:
-        age = (now_ns - min(odom.stamp_ns, joints.stamp_ns)) * 1e-9  # [s]
-        if age > timeout:
-            return NoState(f"odometry or joint states {age:.3f} s old (> odom_timeout {timeout:g} s); "
-                           "with the simulator in sim or lockstep mode, run with use_sim_time:=true")
+    if timeout is not None and _age(odom, joints, now_ns) > timeout:
+        return NoState(f"odometry or joint states {_age(odom, joints, now_ns):.3f} s old (> odom_timeout "
+                       f"{timeout:g} s); with the simulator in sim or lockstep mode, run with use_sim_time:=true")
     try:
         return quaternion_to_yaw(*odom.orientation)
     except ValueError as exc:
@@ -164,7 +167,7 @@ def read_state(
     """
     if odom is None or joints is None or not joints_map.ok:
         return _read_state(odom, joints, joints_map, now_ns, timeout)
-    if timeout is not None and (now_ns - min(odom.stamp_ns, joints.stamp_ns)) * 1e-9 > timeout:
+    if timeout is not None and _age(odom, joints, now_ns) > timeout:
         return _read_state(odom, joints, joints_map, now_ns, timeout)  # (too old: it says how old)
     n = joints_map.swivel_idx.shape[0]
     count = len(joints_map.names)

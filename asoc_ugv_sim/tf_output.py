@@ -112,7 +112,6 @@ class TfOutput:
     def __init__(self, node: Node, model: AsocModel, prefix: str, depth: int, stamp_ns: int, *,
                  namespace: str = "") -> None:
         self._model = model
-        self._prefix = prefix
         latched = QoSProfile(
             depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
         )
@@ -135,6 +134,6 @@ class TfOutput:
 
     def publish(self, stamp_ns: int, x: np.ndarray, base_pose: np.ndarray | None) -> None:
         """Publish /tf at state ``x``; ``base_pose`` (X, Y, phi) replaces the state's pose in ``odom`` unless None."""
-        values = transform_values(self._model, x, self._values, base_pose=base_pose, prefix=self._prefix)
+        values = transform_values(self._model, x, self._values, base_pose=base_pose)
         self._pub.publish(self._cdr.fill_values(stamp_ns, values))
 

@@ -161,12 +161,13 @@ def vehicle_transforms(
 
 
 def transform_values(model: AsocModel, x: np.ndarray, out: np.ndarray, *, base_pose: np.ndarray | None = None,
-                     prefix: str = "") -> np.ndarray:
+                     ) -> np.ndarray:
     """:func:`vehicle_transforms`' numbers without the tuples: ``out`` (3n + 1, 7) of translation and rotation.
 
     Row ``k`` is transform ``k`` of :func:`vehicle_transforms` (``odom -> base_link``, then the
     joints): its translation (x, y, z) [m] and rotation (x, y, z, w), the same floats, computed
     with whole-array operations (the simulator's /tf of every state: about a fifth of the cost).
+    The numbers do not depend on the frames' prefix.
     """
     pose, _, _, wheels = model.split(x)
     base = pose if base_pose is None else base_pose
@@ -175,7 +176,7 @@ def transform_values(model: AsocModel, x: np.ndarray, out: np.ndarray, *, base_p
     out[0] = (float(base[0]), float(base[1]), 0.0, 0.0, 0.0, math.sin(half), math.cos(half))
     joint_half = 0.5 * np.asarray(wrap_angle(np.concatenate((model.swivel_angles(x), wheels))))
     sin, cos = np.sin(joint_half), np.cos(joint_half)
-    out[1:, :3] = _joint_translations(model.params, prefix)
+    out[1:, :3] = _joint_translations(model.params)
     out[1:, 3:6] = 0.0
     out[1 : 1 + n, 5] = sin[:n]  # swivels: about z
     out[1 + n :, 4] = sin[n:]  # wheels: about the axle y
@@ -184,8 +185,8 @@ def transform_values(model: AsocModel, x: np.ndarray, out: np.ndarray, *, base_p
 
 
 @functools.lru_cache(maxsize=16)
-def _joint_translations(params: VehicleParams, prefix: str) -> np.ndarray:
+def _joint_translations(params: VehicleParams) -> np.ndarray:
     """The joints' translations (3n, 3) [m], in joint order (read-only)."""
-    out = np.array([mount for _, _, mount in _joint_frames(params, prefix)], dtype=float)
+    out = np.array([mount for _, _, mount in _joint_frames(params, "")], dtype=float)
     out.flags.writeable = False
     return out

@@ -36,7 +36,7 @@ import numpy as np
 
 MARKS = {10: "command arrives", 11: "state topics go out", 12: "state topics out", 20: "/joint_states taken",
          21: "/odom taken", 22: "control step begins", 23: "command out"}
-_ORDER = (10, 11, 12, 20, 21, 22, 23)  # one period; the next 10 closes it
+_ORDER = tuple(MARKS)  # one period; the next 10 closes it
 LEGS = (
     "simulator: command check, physics, state messages",
     "simulator: publish /joint_states and /odom",

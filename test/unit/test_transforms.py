@@ -156,6 +156,6 @@ def test_transform_values_are_vehicle_transforms_bit_for_bit(params: VehiclePara
         base = rng.normal(scale=5.0, size=3) if k % 2 else None
         transforms = vehicle_transforms(model, x, base_pose=base, prefix="r1/")
         expected = np.array([(*t.translation, *t.rotation) for t in transforms])
-        got = transform_values(model, x, out, base_pose=base, prefix="r1/")
+        got = transform_values(model, x, out, base_pose=base)
         assert np.array_equal(got.view(np.int64), expected.view(np.int64))
         assert cdr.fill_values(123, got) == cdr.fill(123, transforms)
