@@ -19,7 +19,7 @@ from asoc_ugv_sim import _kernels
 
 from . import _alloc_kernels
 
-__all__ = ["DIST_BOUNDED", "DIST_MIN_NORM", "DIST_PAPER", "closed_loop_batch"]
+__all__ = ["DIST_BOUNDED", "DIST_MIN_NORM", "DIST_PAPER", "checked_law", "closed_loop_batch"]
 
 _OPTS = {"cache": True, "fastmath": False, "nogil": True, "error_model": "numpy"}
 
@@ -79,6 +79,35 @@ def _law(x, pd, vd, ad, kp, kd, prm, pts, exact, dist, limit, yaw_weight, hold, 
                 tau[j] = -limit
                 held += 1
     return held
+
+
+@njit(**_OPTS)
+def checked_law(pose, velocity, alpha, omega, pd, vd, ad, x, kp, kd, prm, pts, exact, dist, limit, yaw_weight, hold,  # noqa: PLR0917 (numba kernel: untyped positional arrays)
+                xc, aq, tau, scratch, state, amat):
+    """``InverseDynamicsController.compute`` in one call: the measured state into ``x``, the checks, :func:`_law`.
+
+    Returns -1 if a measured value (pose, velocity, caster headings, wheel speeds) is not
+    finite, -2 if the reference is not (``tau`` untouched either way: the caller raises, as
+    its Python checks do), else :func:`_law`'s count of limited torques.
+    """
+    n = pts.shape[0]
+    ok = True
+    for j in range(3):
+        x[j] = pose[j]
+        x[3 + j] = velocity[j]
+        ok = ok and math.isfinite(pose[j]) and math.isfinite(velocity[j])
+    for i in range(n):
+        x[6 + i] = alpha[i]
+        ok = ok and math.isfinite(alpha[i])
+    for i in range(omega.shape[0]):
+        ok = ok and math.isfinite(omega[i])
+    if not ok:
+        return -1
+    for j in range(3):
+        if not (math.isfinite(pd[j]) and math.isfinite(vd[j]) and math.isfinite(ad[j])):
+            return -2
+    return _law(x, pd, vd, ad, kp, kd, prm, pts, exact, dist, limit, yaw_weight, hold, xc, aq, tau, scratch, state,
+                amat)
 
 
 @njit(parallel=True, **_OPTS)

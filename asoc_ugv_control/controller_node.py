@@ -110,7 +110,7 @@ from asoc_ugv_sim.model import AsocModel
 from asoc_ugv_sim.node_params import config_help, declare_config, declare_vehicle_params, param, vehicle_help
 from asoc_ugv_sim.node_runtime import run_node
 from asoc_ugv_sim.params import ParameterError
-from asoc_ugv_sim.state_codec import JointSample, OdometrySample, StateDecodeError, decode_joint_state, decode_odometry
+from asoc_ugv_sim.state_codec import JointSample, JointStateDecoder, OdometrySample, StateDecodeError, decode_odometry
 
 from .controller_io import (
     ControlStats,
@@ -316,6 +316,7 @@ class ControllerNode(Node):
         self._odom: OdometrySample | None = None
         self._joints: JointSample | None = None
         self._joint_map = JointMap(n)
+        self._decode_joints = JointStateDecoder()  # (the simulator's layout remembered: the fast path)
         self._paths = 0  # paths accepted in lock-step (timer mode: the builder counts)
         self._last_answered_ns = -1
         self._log = functools.partial(log_events, self.get_logger(), throttle=_THROTTLE)  # (any thread)
@@ -391,7 +392,7 @@ class ControllerNode(Node):
 
     def _on_joints(self, data: bytes) -> None:
         try:
-            msg = decode_joint_state(data, known_names=self._joint_map.key)
+            msg = self._decode_joints(data)
         except StateDecodeError as exc:
             self.get_logger().error(f"{interface.JOINT_STATES}: {exc}", throttle_duration_sec=_THROTTLE)
             return

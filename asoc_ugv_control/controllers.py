@@ -78,6 +78,18 @@ def _limit(value: float) -> float:
     return limit
 
 
+def _float_arrays(n: int, pose: Vector, velocity: Vector, alpha: Vector, wheel_speeds: Vector, ref: Reference) -> bool:
+    """The inputs are float64 arrays of the law's shapes (what the compiled path takes as they are)."""
+    arrays = (pose, velocity, alpha, wheel_speeds, ref.position, ref.velocity, ref.acceleration)
+    shapes = ((3,), (3,), (n,), (2 * n,), (3,), (3,), (3,))
+    for a, shape in zip(arrays, shapes):  # (a loop: every check is a few attribute reads)
+        if type(a) is not np.ndarray or a.dtype != _F8 or a.shape != shape:
+            return False
+    return True
+
+
+_F8 = np.dtype(np.float64)
+
 _DIST_CODES = {"paper": _loop_kernels.DIST_PAPER, "min_norm": _loop_kernels.DIST_MIN_NORM,
                "bounded": _loop_kernels.DIST_BOUNDED}
 
@@ -267,9 +279,20 @@ class InverseDynamicsController(_TorqueController):
         not used: eq. (32) needs only the pose, the body velocity and the caster
         headings). Raises ValueError on non-finite or mis-shaped input.
         """
-        _, pd, vd, ad = self._check_inputs(pose, velocity, alpha, wheel_speeds, ref)
         m = self.model
         tau = np.empty(2 * self.n)
+        if _float_arrays(self.n, pose, velocity, alpha, wheel_speeds, ref):
+            # the checks and the law in one compiled call (the controller node's every tick);
+            # anything it refuses goes to the Python checks below, which raise as they always did
+            held = _loop_kernels.checked_law(
+                pose, velocity, alpha, wheel_speeds, ref.position, ref.velocity, ref.acceleration, self._x,
+                self._kp, self._kd, m._prm, m._pts, m._exact, self._dist_code, float(self.torque_limit),
+                self._yaw_weight, self._hold_period or 0.0, self._xc, self._aq, tau, self._scratch, self._active,
+                self._amat)
+            if held >= 0:
+                self.saturation_count += held
+                return tau
+        _, pd, vd, ad = self._check_inputs(pose, velocity, alpha, wheel_speeds, ref)
         # eqs. (34) and (32) (with the hold compensation and the distribution) in one compiled call:
         # the closed-loop batch's law, the same operations in the same order as written out in
         # _loop_kernels._law (tests check it against the steps in numpy)

@@ -183,6 +183,34 @@ def state_joints(x, applied, prm, pts, jv, alpha_dot, omega):
     return jv
 
 
+@njit(cache=True, nogil=True)
+def state_messages(x, applied, prm, pts, jv, alpha_dot, omega, joints, joints_at, odom, odom_at):  # noqa: PLR0917 (numba kernel: untyped positional arrays)
+    """:func:`state_joints`, and the values of both state messages written where their templates hold them.
+
+    ``joints[joints_at[j]] = jv[j]`` (the /joint_states template's 9n values) and ``odom[odom_at[j]]``
+    the /odom template's 7 values of state ``x``: X, Y, the yaw quaternion's z = sin(phi/2) and
+    w = cos(phi/2), the twist in the body frame (REP 105) ``v_x, v_y, w_z``. One call for
+    what :class:`~asoc_ugv_sim.vehicle_output.VehicleOutput` publishes first in a period, with
+    the operations of its Python writer (the same floats).
+    """
+    state_joints(x, applied, prm, pts, jv, alpha_dot, omega)
+    for j in range(jv.shape[0]):
+        joints[joints_at[j]] = jv[j]
+    phi = x[2]
+    half = 0.5 * phi
+    cph = math.cos(phi)
+    sph = math.sin(phi)
+    vx = x[3]
+    vy = x[4]
+    odom[odom_at[0]] = x[0]
+    odom[odom_at[1]] = x[1]
+    odom[odom_at[2]] = math.sin(half)
+    odom[odom_at[3]] = math.cos(half)
+    odom[odom_at[4]] = cph * vx + sph * vy
+    odom[odom_at[5]] = -sph * vx + cph * vy
+    odom[odom_at[6]] = x[5]
+
+
 @njit(**_OPTS)
 def forward(phi, vel, alpha, tau, prm, pts, exact, acc, alpha_dot, omega):
     """Forward dynamics, eq. (24): body acceleration ``acc`` (3,) under wheel torques ``tau`` (2n,).

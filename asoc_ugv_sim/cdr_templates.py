@@ -94,6 +94,19 @@ class CdrTemplate:
         self._f8[self._values] = values
         return bytes(self._buf)
 
+    @property
+    def fields(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(buffer, at)``: value ``i`` of :meth:`fill` is ``buffer[at[i]]`` (float64), for a writer of its own.
+
+        The buffer is the template's: what is written there goes out with the next :meth:`stamped`.
+        """
+        return self._f8, self._values
+
+    def stamped(self, stamp_ns: int) -> bytes:
+        """Return the message stamped ``stamp_ns`` with the values as they are (written through :attr:`fields`)."""
+        self._i4[self._stamp] = divmod(int(stamp_ns), 1_000_000_000)
+        return bytes(self._buf)
+
 
 def odometry_template(prefix: str = "", frame_id: str = interface.ODOM_FRAME,
                       child_frame_id: str = interface.BASE_FRAME) -> CdrTemplate:

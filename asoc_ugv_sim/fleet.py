@@ -267,6 +267,18 @@ class VehicleSlot:
             _kernels.state_joints(self.x, self.applied, m._prm, m._pts, self._jv, self._alpha_dot, self._omega)
             self._joints_key = key
 
+    def write_state_messages(self, joints: tuple[np.ndarray, np.ndarray], odom: tuple[np.ndarray, np.ndarray]) -> None:
+        """Write the current state's /joint_states and /odom values into their templates' ``fields``.
+
+        The values of :meth:`joint_values` and of the ground-truth odometry (X, Y, the yaw
+        quaternion's z and w, the body twist), in one compiled call
+        (:func:`~asoc_ugv_sim._kernels.state_messages`); the rates are kept for :meth:`rates`.
+        """
+        m = self.model
+        _kernels.state_messages(self.x, self.applied, m._prm, m._pts, self._jv, self._alpha_dot, self._omega,
+                                joints[0], joints[1], odom[0], odom[1])
+        self._joints_key = self.x.tobytes() + self.applied.tobytes()
+
     def rates(self) -> tuple[np.ndarray, np.ndarray]:
         """(alpha_dot (n,) [rad/s], wheel speeds (2n,) [rad/s]) of the current state, eqs. (1)-(5).
 

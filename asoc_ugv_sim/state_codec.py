@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["JointSample", "OdometrySample", "StateDecodeError", "decode_float64_array", "decode_joint_state",
+__all__ = ["JointSample", "JointStateDecoder", "OdometrySample", "StateDecodeError", "decode_float64_array", "decode_joint_state",
            "decode_odometry"]
 
 _ENCAPSULATION = 4  # [bytes] CDR header before the payload; its second byte is 1 for little endian
@@ -161,6 +161,76 @@ def _joint_arrays(data: bytes, stamp_ns: int, frame: str, key: bytes, pos: int) 
     velocity, pos = _array(data, pos)
     effort, _ = _array(data, pos)
     return JointSample(stamp_ns, frame, key, position, velocity, effort)
+
+
+class JointStateDecoder:
+    """:func:`decode_joint_state` that remembers the layout of the last message (the controller's every period).
+
+    A simulator sends the same frame, names and array sizes in every message; a message of
+    the same length whose frame and names are the same bytes and whose three array counts
+    are the same numbers has the same layout, and its arrays are read at the offsets found
+    before (3-4 us less than :func:`decode_joint_state` each time). Anything else is decoded
+    by :func:`decode_joint_state` and its layout remembered. The samples are the same either way.
+
+    Parameters
+    ----------
+    joint_state_cls : type, optional
+        The message class for the fallback of other encodings (as :func:`decode_joint_state`).
+    """
+
+    def __init__(self, joint_state_cls: Any = None) -> None:
+        self._cls = joint_state_cls
+        self._length = -1  # [bytes] of the message whose layout is remembered (-1: none)
+        self._fixed = b""  # its bytes after the stamp up to the first array count: frame and names
+        self._sample = JointSample(0, "", b"", *(np.zeros(0),) * 3)  # its sample (frame, names)
+        self._counts_at = 0  # offset of the position count
+        self._counts: struct.Struct | None = None  # the three counts, from _counts_at
+        self._expected: tuple[int, int, int] = (0, 0, 0)
+        self._start = 0  # offset of the first position value
+        self._slices = (slice(0), slice(0), slice(0))  # of the three arrays in one view from _start
+
+    def __call__(self, data: bytes) -> JointSample:
+        """Decode one serialized JointState (CDR); raises :class:`StateDecodeError` as :func:`decode_joint_state`."""
+        if (len(data) == self._length and data.startswith(self._fixed, _ENCAPSULATION + 8)
+                and self._counts.unpack_from(data, self._counts_at) == self._expected):  # type: ignore[union-attr]
+            sec, nanosec = _STAMP.unpack_from(data, _ENCAPSULATION)
+            view = np.frombuffer(data, dtype="<f8", offset=self._start)
+            s, p, v, e = self._sample, *self._slices
+            return JointSample(sec * 1_000_000_000 + nanosec, s.frame_id, s.names_key, view[p], view[v], view[e])
+        sample = decode_joint_state(data, self._cls, known_names=self._sample.names_key)
+        self._learn(data, sample)
+        return sample
+
+    def _learn(self, data: bytes, sample: JointSample) -> None:
+        """Remember the layout of ``data``, a message just decoded into ``sample`` (little-endian CDR only)."""
+        self._length = -1
+        if not _little_endian(data):
+            return
+        # payload offsets, as decode_joint_state walks them: frame, names, then three float64 sequences
+        (frame_length,) = _U4.unpack_from(data, _ENCAPSULATION + 8)
+        pos = 12 + frame_length
+        pos += -pos % 4 + len(sample.names_key)
+        counts, values = [], []
+        for count in (sample.position.size, sample.velocity.size, sample.effort.size):
+            pos += -pos % 4
+            counts.append(pos)
+            pos += 4
+            if count:
+                pos += -pos % 8
+            values.append(pos)
+            pos += 8 * count
+        first = values[0]
+        if not sample.position.size:  # (no fixed grid for the arrays: left to decode_joint_state)
+            return
+        self._counts_at = _ENCAPSULATION + counts[0]
+        self._counts = struct.Struct("<I" + "".join(f"{b - a - 4}xI" for a, b in zip(counts, counts[1:])))
+        self._expected = (sample.position.size, sample.velocity.size, sample.effort.size)
+        self._fixed = data[_ENCAPSULATION + 8 : _ENCAPSULATION + counts[0]]
+        self._start = _ENCAPSULATION + first
+        self._slices = tuple(slice((v - first) // 8, (v - first) // 8 + n) if n else slice(0, 0)
+                             for v, n in zip(values, self._expected))  # type: ignore[assignment]
+        self._sample = sample
+        self._length = len(data)
 
 
 def decode_float64_array(data: bytes, array_cls: Any = None) -> np.ndarray:

@@ -92,15 +92,11 @@ class VehicleOutput:
         ``k``: the state's physics step; the wheel odometry's samples (on simulated time, with
         the sensors' rate and latency) are stamped on the published clock by the offset of now.
         """
-        pose, vel, _, _ = slot.state
-        phi = float(pose[2])
-        cph, sph = math.cos(phi), math.sin(phi)
-        vx, vy, w = float(vel[0]), float(vel[1]), float(vel[2])
-        # joint states: rates from the model's kinematics at this state, eqs. (1)-(2)
-        joints = self._joints.fill(stamp_ns, slot.joint_values())
-        # ground truth, twist in base_link (REP 105)
-        odom = self._odom.fill(stamp_ns, _odometry_values(
-            self._odom_values, (pose[0], pose[1], phi), (cph * vx + sph * vy, -sph * vx + cph * vy, w)))
+        # joint states (rates from the model's kinematics at this state, eqs. (1)-(2)) and the
+        # ground truth (twist in base_link, REP 105): written into the templates in one compiled call
+        slot.write_state_messages(self._joints.fields, self._odom.fields)
+        joints = self._joints.stamped(stamp_ns)
+        odom = self._odom.stamped(stamp_ns)
         # What a lock-step controller waits for goes out first, back to back (it takes the joint
         # states while /odom comes, so it does not sleep in between); the rest while it computes.
         self.pub_joints.publish(joints)

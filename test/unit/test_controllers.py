@@ -405,3 +405,25 @@ def test_controller_settings_are_read_only() -> None:
         ctl.kp = 5.0  # type: ignore[misc]
     with pytest.raises(ValueError, match="read-only"):
         ctl.kd[0] = 5.0
+
+
+@pytest.mark.parametrize("distribution", ["paper", "bounded"])
+def test_compiled_checks_and_python_checks_give_the_same_torques(distribution: str) -> None:
+    # compute takes float64 arrays of the right shapes in one compiled call (checks and law) and
+    # anything else (lists, int arrays, read-only or strided views) through the Python checks:
+    # the same torques and the same saturation count either way
+    rng = np.random.default_rng(5)
+    model = AsocModel(PARAMS)
+    fast, slow = (InverseDynamicsController(model, torque_limit=0.5, torque_distribution=distribution)  # type: ignore[arg-type]
+                  for _ in range(2))
+    for _ in range(30):
+        x, ref = _state(model, rng), _ref(rng)
+        pose, velocity, alpha, _ = model.split(x)
+        omega = rng.normal(size=2 * model.n)
+        got = fast.compute(pose, velocity, alpha, omega, ref)
+        as_lists = Reference(list(ref.position), list(ref.velocity), list(ref.acceleration))
+        want = slow.compute(list(pose), list(velocity), list(alpha), list(omega), as_lists)
+        np.testing.assert_array_equal(got, want)
+        strided = np.repeat(omega, 2)[::2]  # (a view of another layout)
+        np.testing.assert_array_equal(fast.compute(pose, velocity, alpha, strided, ref), want)
+    assert fast.saturation_count == 2 * slow.saturation_count > 0

@@ -229,6 +229,32 @@ def test_joint_values_are_the_models_rates_bit_for_bit() -> None:
         assert not got_om.flags.writeable
 
 
+def test_state_messages_written_in_place_are_the_python_fills_byte_for_byte() -> None:
+    """The compiled writer of /joint_states and /odom against the templates' fill of the Python values."""
+    from asoc_ugv_sim.vehicle_output import _odometry_values  # noqa: PLC0415 (the Python writer it replaced)
+
+    model = AsocModel(VehicleParams.table2())
+    n = model.n
+    slot = VehicleSlot(model, "", (0.0, 0.0, 0.0), swivel=0.0, motor=MOTOR, dt=1e-3, max_substeps=5)
+    js, odom = joint_state_template(n), odometry_template("r/")  # (one of each: the padding bytes are the template's)
+    rng = np.random.default_rng(13)
+    for k in range(200):
+        slot.x[:] = model.initial_state(pose=tuple(rng.normal(scale=20.0, size=3)),
+                                        velocity=tuple(rng.normal(size=3)),
+                                        caster_headings=rng.normal(scale=20.0, size=n))
+        slot.x[6 + n:] = rng.normal(scale=50.0, size=2 * n)
+        slot.applied = rng.normal(size=2 * n)
+        stamp = 1_000_000_007 * k
+        slot.write_state_messages(js.fields, odom.fields)
+        got = js.stamped(stamp), odom.stamped(stamp)
+        (x, y, phi), (vx, vy, w) = slot.state[0], slot.state[1]
+        c, s = math.cos(phi), math.sin(phi)
+        odom_values = _odometry_values(np.empty(7), (x, y, phi), (c * vx + s * vy, -s * vx + c * vy, w))
+        assert got == (js.fill(stamp, slot.joint_values()), odom.fill(stamp, odom_values))
+        _, omega = model.caster_rates(slot.x)
+        assert np.array_equal(slot.wheel_speeds(), omega)  # (the rates kept for the command check)
+
+
 def test_wheel_odometry_read_late_is_the_same_as_read_every_period() -> None:
     model = AsocModel(VehicleParams.table2())
     every = VehicleSlot(model, "", (0.0, 0.0, 0.0), swivel=0.0, motor=MOTOR, dt=1e-3, max_substeps=5)

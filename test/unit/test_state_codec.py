@@ -14,6 +14,8 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from asoc_ugv_sim.cdr_templates import float64_array_template, joint_state_template, odometry_template
 from asoc_ugv_sim.state_codec import (
+    JointSample,
+    JointStateDecoder,
     StateDecodeError,
     decode_float64_array,
     decode_joint_state,
@@ -167,3 +169,39 @@ def test_huge_counts_are_refused_before_any_allocation() -> None:
     with pytest.raises(StateDecodeError, match="layout dimensions do not fit"):
         decode_float64_array(bytes(cmd))
     assert math.isfinite(decode_float64_array(float64_array_template(8).fill(0, np.ones(8)))[0])
+
+
+def _same_sample(a: JointSample, b: JointSample) -> bool:
+    arrays = all(np.array_equal(getattr(a, f), getattr(b, f)) and not getattr(a, f).flags.writeable
+                 for f in ("position", "velocity", "effort"))
+    return arrays and (a.stamp_ns, a.frame_id, a.names_key) == (b.stamp_ns, b.frame_id, b.names_key)
+
+
+def _joint_state(frame: str, names: list[str], sizes: tuple[int, int, int], sec: int) -> bytes:
+    msg = JointState()
+    msg.header.frame_id, msg.header.stamp.sec, msg.name = frame, sec, names
+    msg.position, msg.velocity, msg.effort = (RNG.normal(size=k).tolist() for k in sizes)
+    return serialize_message(msg)
+
+
+def test_the_layout_remembering_decoder_gives_decode_joint_states_samples() -> None:
+    # The simulator's messages (one layout, new values each time), then layouts that change
+    # between messages: other names, sizes, empty arrays, the same length with other counts;
+    # every sample is decode_joint_state's, and the remembered layout is used where it holds.
+    decoder = JointStateDecoder()
+    template = joint_state_template(4)
+    for k in range(5):
+        data = template.fill(1_000_000_007 * k, RNG.normal(size=36))
+        assert _same_sample(decoder(data), decode_joint_state(data))
+    assert decoder._length == len(data)  # (the fast path's layout is the simulator's)
+    cases = [("", ["a", "bb"], (2, 0, 2)), ("f", ["abc"], (1, 1, 0)), ("fr", ["x"], (0, 1, 2)),
+             ("fr", ["x"], (2, 1, 0)), ("fr", ["x"], (1, 2, 0)), ("fr", ["x"], (1, 0, 2)),  # same length, other counts
+             ("é", ["q", "rr", "sss"], (3, 3, 3)), ("é", ["q", "rr", "sst"], (3, 3, 3))]  # same length, other name
+    for frame, names, sizes in cases:
+        for sec in range(3):
+            data = _joint_state(frame, names, sizes, sec)
+            assert _same_sample(decoder(data), decode_joint_state(data)), (frame, names, sizes)
+    for end in range(len(data)):  # a truncated copy of the remembered layout is an error, as for decode_joint_state
+        with pytest.raises(StateDecodeError):
+            decoder(data[:end])
+    assert _same_sample(decoder(data), decode_joint_state(data))
