@@ -28,6 +28,7 @@ setup(
             # ROS nodes (ros2 run asoc_ugv <name>)
             "simulator = asoc_ugv_sim.simulator_node:main",
             "controller = asoc_ugv_control.controller_node:main",
+            "lockstep = asoc_ugv_control.lockstep_runner:main",
             "send_path = asoc_ugv_control.send_path:main",
             "recorder = asoc_ugv_sim.recorder_node:main",
             "replay = asoc_ugv_sim.replay_node:main",

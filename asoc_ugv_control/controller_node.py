@@ -80,7 +80,11 @@ Time
     ``lockstep:=true`` it computes exactly one command per state the simulator
     publishes (``/odom`` and ``/joint_states`` with the same stamp), using that
     stamp as the time; while it has no path it does not answer, so a lock-step
-    simulation stays at its initial state until a path arrives.
+    simulation stays at its initial state until a path arrives. The node clock
+    (the stamps of ``/diagnostics``, the action's goals) is then the simulation's
+    either way: with ``use_sim_time:=true`` rclpy sets it from ``/clock``, without,
+    the node sets it to each state's stamp (:class:`StateClock`: the same times,
+    without taking ``/clock``, which costs a lock-step period 10-30 %).
 """
 
 from __future__ import annotations
@@ -101,6 +105,7 @@ from rclpy.duration import Duration
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String, UInt32
 
@@ -147,7 +152,7 @@ from .trajectory import Reference
 from .velocity_command import VelocityCommand, VelocityLimits
 
 # PathDeduplicator: imported from here by older code and tests (it lives in controller_io).
-__all__ = ["ControllerConfig", "ControllerNode", "PathDeduplicator", "main"]
+__all__ = ["ControllerConfig", "ControllerNode", "PathDeduplicator", "StateClock", "main"]
 
 CONTROLLER_TYPES = ("inverse_dynamics", "kinematic")
 _THROTTLE = 2.0  # [s] between repeats of a warning that would come every tick
@@ -296,6 +301,27 @@ def _law_of(model: AsocModel, cfg: ControllerConfig) -> InverseDynamicsControlle
     )
 
 
+class StateClock:
+    """A node clock that is set to the stamps of the states (lock-step without ``use_sim_time``).
+
+    It runs on ROS time, as with ``use_sim_time:=true``, but no ``/clock`` subscription sets
+    it: :meth:`set` does, with each state's stamp (the simulator's ``/clock`` carries the same
+    times). Before the first state it reads 0, as a sim-time clock before the first ``/clock``.
+    """
+
+    def __init__(self, clock: Any) -> None:
+        from rclpy.time_source import TimeSource  # noqa: PLC0415 (the lock-step controller only)
+
+        self._source = TimeSource()  # (no node: it subscribes to nothing)
+        self._source.ros_time_is_active = True
+        self._source.attach_clock(clock)
+        self._clock = clock
+
+    def set(self, stamp_ns: int) -> None:
+        """The clock reads ``stamp_ns`` [ns] from now on."""
+        self._clock.set_ros_time_override(Time(nanoseconds=stamp_ns, clock_type=ClockType.ROS_TIME))
+
+
 class ControllerNode(Node):
     """The controller; see the module docstring. ``Node`` kwargs (e.g. ``context``) pass through."""
 
@@ -328,6 +354,8 @@ class ControllerNode(Node):
         self.velocity = VelocityCommand(cfg.velocity_limits())
         self._now_ns = 0  # [ns] the last control time
         self._period_ns = round(cfg.period * 1e9)  # [ns] control period (lock-step: the simulator's, if they agree)
+        sim_time = bool(self.get_parameter("use_sim_time").value)
+        self._state_clock = StateClock(self.get_clock()) if cfg.lockstep and not sim_time else None
 
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         # Publishers keep history_depth samples so that a slow reader (a recorder on a loaded
@@ -473,6 +501,8 @@ class ControllerNode(Node):
         if stamp != self._joints.stamp_ns or stamp <= self._last_answered_ns:
             return
         self._last_answered_ns = stamp
+        if self._state_clock is not None:
+            self._state_clock.set(stamp)
         self._control(stamp)
 
     def _on_timer(self) -> None:

@@ -80,10 +80,24 @@ class NodeContext(Context):
     """
 
     def __init__(self, params_file_sections: Iterable[ParamsFileSection] = (),
-                 override_names: Iterable[str] = ()) -> None:
+                 override_names: Iterable[str] = (),
+                 per_node: Mapping[str, tuple[Iterable[ParamsFileSection], Iterable[str]]] | None = None) -> None:
         super().__init__()
         self.params_file_sections: tuple[ParamsFileSection, ...] = tuple(params_file_sections)
         self.override_names: tuple[str, ...] = tuple(override_names)
+        # several nodes in one process: node name -> (its sections, the -p names qualified with it)
+        self.per_node = {name: (tuple(sections), tuple(names)) for name, (sections, names) in (per_node or {}).items()}
+
+    def for_node(self, name: str) -> tuple[tuple[ParamsFileSection, ...], tuple[str, ...]]:
+        """(params-file sections, ``-p`` names) to check node ``name`` against.
+
+        One node per process: every section and name of the command line. Several
+        (``per_node``): the ``/**`` sections and the node's own, and the names qualified with
+        it; a plain ``-p`` is checked against all of them together (``run_node``).
+        """
+        if name in self.per_node:
+            return self.per_node[name]
+        return self.params_file_sections, self.override_names
 
 
 @dataclass(frozen=True)
@@ -472,7 +486,7 @@ def check_params_file(node: Any, sections: Iterable[ParamsFileSection] | None = 
     """
     if sections is None:
         context = node.context
-        sections = context.params_file_sections if isinstance(context, NodeContext) else ()
+        sections = context.for_node(node.get_name())[0] if isinstance(context, NodeContext) else ()
     for path, section, values in sections:
         for name in _flatten(values):
             if section == "/**" and not name.startswith("vehicle."):
@@ -490,8 +504,10 @@ def _ignored(name: str) -> bool:
     return name in _BUILTIN_PARAMETERS or name.startswith("qos_overrides.")
 
 
-def check_overrides(node: Any, names: Iterable[str] | None = None) -> None:
+def check_overrides(node: Any, names: Iterable[str] | None = None, others: Iterable[Any] = ()) -> None:
     """Refuse a ``-p`` override of a name the node does not declare, suggesting the nearest declared one.
+
+    ``others``: more nodes of the same process; a name any of them declares is accepted.
 
     ``names`` default to those the node's context carries (a :class:`NodeContext`: the
     plain ``-p name:=value`` rules and those qualified with the node's name); a node on
@@ -504,11 +520,12 @@ def check_overrides(node: Any, names: Iterable[str] | None = None) -> None:
     """
     if names is None:
         context = node.context
-        names = context.override_names if isinstance(context, NodeContext) else ()
+        names = context.for_node(node.get_name())[1] if isinstance(context, NodeContext) else ()
+    nodes = (node, *others)
     for name in names:
-        if _ignored(name) or node.has_parameter(name):
+        if _ignored(name) or any(n.has_parameter(name) for n in nodes):
             continue
-        declared = sorted(p for p in node._parameters if not _ignored(p))
+        declared = sorted({p for n in nodes for p in n._parameters if not _ignored(p)})
         close = difflib.get_close_matches(name, declared, n=1)
         hint = f"did you mean {close[0]!r}?" if close else f"see {node.get_name()} --help"
         raise UnknownParameterError(f"unknown parameter {name!r} ({hint})")

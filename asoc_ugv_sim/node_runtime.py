@@ -110,6 +110,7 @@ def run_node(
     *,
     errors: Mapping[type[Exception], int] | None = None,
     executor: str | None = None,
+    nodes: Sequence[str] = (),
 ) -> int:
     """Run one node: the body of a node's ``main``; returns the exit code (see the module docstring).
 
@@ -128,6 +129,14 @@ def run_node(
         that are the user's: printed in one line, no traceback.
     executor
         ``events`` or ``single``; ``None``: :func:`executor_kind` (from :data:`EXECUTOR_ENV`).
+    nodes
+        Several nodes in one process (a composition): the names of the nodes ``factory``
+        builds on the one context, the node it returns first (its ``companions`` attribute
+        holds the others, spun on the same executor). Each node reads the ``/**`` sections
+        of the params files and its own, and the ``-p`` rules qualified with its name
+        (``-p controller:kp:=2``: every node of that name, in any namespace); a plain
+        ``-p name:=value`` must be declared by one of them. ``-r`` rules are refused (the
+        nodes' names and namespaces are the factory's).
 
     Notes
     -----
@@ -144,20 +153,27 @@ def run_node(
         print(textwrap.dedent(usage).strip())
         return 0
     try:
-        sections, events = _preflight(prog, argv, executor)
+        sections, events = _preflight(prog, argv, executor, tuple(nodes))
     except _RefusedError as exc:
         _say(str(exc))
         return 2
-    return _run(prog, argv, factory, sections, events=events, errors=dict(errors or {}))
+    return _run(prog, argv, factory, sections, events=events, errors=dict(errors or {}), nodes=tuple(nodes))
 
 
-def _preflight(prog: str, argv: list[str], executor: str | None) -> tuple[list[ParamsFileSection], bool]:
+def _preflight(prog: str, argv: list[str], executor: str | None,
+               nodes: tuple[str, ...] = ()) -> tuple[list[ParamsFileSection], bool]:
     """Check the command line before ROS starts: (params-file sections, events executor?)."""
     from rclpy.utilities import remove_ros_args  # noqa: PLC0415 (lazy: rclpy is slow to import)
 
     name, namespace = node_identity(argv, prog)
+    if nodes and any(flag in _REMAP_FLAGS for flag, _, _ in _ros_arg_pairs(argv)):
+        raise _RefusedError(f"{prog}: -r rules are not for {prog} (it names its nodes: {', '.join(nodes)})")
     try:
-        sections = params_file_sections(argv, name, _fqn(name, namespace))
+        if nodes:  # each file's /** once, then each node's own section
+            sections = [sec for i, n in enumerate(nodes) for sec in params_file_sections(argv, n)
+                        if i == 0 or sec[1] != "/**"]
+        else:
+            sections = params_file_sections(argv, name, _fqn(name, namespace))
     except ParameterError as exc:
         raise _RefusedError(f"{prog}: bad parameter: {exc}") from None
     try:
@@ -187,8 +203,9 @@ def _run(
     *,
     events: bool,
     errors: dict[type[Exception], int],
+    nodes: tuple[str, ...] = (),
 ) -> int:
-    """Start ROS, build and spin the node, wind down; returns the exit code."""
+    """Start ROS, build and spin the node (and its companions), wind down; returns the exit code."""
     import rclpy  # noqa: PLC0415 (lazy: rclpy is slow to import)
     from rclpy.executors import ExternalShutdownException  # noqa: PLC0415 (lazy: rclpy is slow to import)
     from rclpy.task import Future  # noqa: PLC0415 (lazy: rclpy is slow to import)
@@ -205,8 +222,11 @@ def _run(
         wake[0].trigger()
 
     name, _ = node_identity(argv, prog)
-    context = NodeContext(sections, override_names(argv, name))
-    if not _init(prog, argv, context):
+    rules = param_rules(argv)
+    per_node = {n: ([sec for sec in sections if sec[1] in ("/**", n)], [r.name for r in rules if r.node == n])
+                for n in nodes}
+    context = NodeContext(sections, override_names(argv, name), per_node=per_node)
+    if not _init(prog, argv, context, nodes):
         return 2
     old_int = signal.signal(signal.SIGINT, on_signal)
     old_term = signal.signal(signal.SIGTERM, on_signal)
@@ -215,7 +235,10 @@ def _run(
     try:
         try:
             node = factory(context=context)
-            check_overrides(node)  # nodes without a vehicle block (recorder, replay) are checked here
+            if nodes:  # the qualified rules were checked by each node; a plain one must be somebody's
+                check_overrides(node, [r.name for r in rules if r.node is None], others=node.companions)
+            else:
+                check_overrides(node)  # nodes without a vehicle block (recorder, replay) are checked here
         except UnknownParameterError as exc:
             _say(f"{prog}: {exc}")
             return 2
@@ -245,15 +268,25 @@ def _run(
     return code
 
 
-def _init(prog: str, argv: list[str], context: Any) -> bool:
-    """``rclpy.init`` on ``context`` with the node-qualified overrides rewritten; False (said why) if rcl refuses."""
+def _init(prog: str, argv: list[str], context: Any, nodes: tuple[str, ...] = ()) -> bool:
+    """``rclpy.init`` on ``context`` with the node-qualified overrides rewritten; False (said why) if rcl refuses.
+
+    ``nodes`` (several in one process): each one's rules go to every node of that name, in
+    any namespace (a section ``/**/<name>``).
+    """
     import rclpy  # noqa: PLC0415 (lazy: rclpy is slow to import)
     from rclpy.signals import SignalHandlerOptions  # noqa: PLC0415
 
     name, namespace = node_identity(argv, prog)
     try:
         with tempfile.TemporaryDirectory(prefix=f"{prog}_overrides_") as tmp:  # rcl reads the files in init
-            rcl_argv = rewrite_node_overrides(argv, name, _fqn(name, namespace), Path(tmp))
+            if nodes:
+                rcl_argv = list(argv)
+                for n in nodes:
+                    (Path(tmp) / n).mkdir()
+                    rcl_argv = rewrite_node_overrides(rcl_argv, n, f"/**/{n}", Path(tmp) / n)
+            else:
+                rcl_argv = rewrite_node_overrides(argv, name, _fqn(name, namespace), Path(tmp))
             rclpy.init(args=rcl_argv, context=context, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # noqa: BLE001  (rcl's argument/params-file errors are RuntimeErrors)
         _say(f"{prog}: cannot start: {exc}")
@@ -334,6 +367,8 @@ def _spin(node: Any, stop: Any, *, events: bool = True) -> None:
     done = getattr(node, "done", None)
     executor = (EventsExecutor if events else SingleThreadedExecutor)(context=node.context)
     executor.add_node(node)
+    for other in getattr(node, "companions", ()):  # (several nodes in one process)
+        executor.add_node(other)
     next_check = 0.0  # [s] monotonic time of the next context check (rclpy.ok costs 2 us; 3-5 callbacks a period)
     try:
         while not stop.done() and (done is None or not done.done()):
@@ -344,6 +379,8 @@ def _spin(node: Any, stop: Any, *, events: bool = True) -> None:
                 next_check = now + _OK_PERIOD
             executor.spin_once(timeout_sec=0.1)
     finally:
+        for other in getattr(node, "companions", ()):
+            executor.remove_node(other)
         executor.remove_node(node)
         executor.shutdown()
 

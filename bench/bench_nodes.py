@@ -176,6 +176,7 @@ class Monitor:
         self.node.create_subscription(DiagnosticArray, "diagnostics", self._on_diag, qos)
         self._qos = qos
         self._cmd_sub: Any = None
+        self._root_diag: Any = None
         self.node.create_subscription(String, "controller/status", self._on_status, latched)
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.node)
@@ -196,6 +197,13 @@ class Monitor:
         elif not on and self._cmd_sub is not None:
             self.node.destroy_subscription(self._cmd_sub)
             self._cmd_sub = None
+
+    def listen_root_diagnostics(self) -> None:
+        """Also take ``/diagnostics`` (the one-process runner's simulator is at the root, its vehicle in ours)."""
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        if self._root_diag is None:
+            self._root_diag = self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, self._qos)
 
     def reset(self) -> None:
         """Forget what was received so far."""
@@ -244,7 +252,8 @@ class Monitor:
         self.node.destroy_node()
 
 
-_MODULES = {"simulator": "asoc_ugv_sim.simulator_node", "controller": "asoc_ugv_control.controller_node"}
+_MODULES = {"simulator": "asoc_ugv_sim.simulator_node", "controller": "asoc_ugv_control.controller_node",
+            "lockstep": "asoc_ugv_control.lockstep_runner"}
 VARIANT = "stock"  # set from --variant: see _node_variant.py and _node_argv
 TIMELINE_DIR = Path(tempfile.gettempdir())  # variant timeline: where the nodes save their marks (set per run)
 _WHATIF = ("timeline", "null_simulator", "null_controller")  # variants of _whatif.py
@@ -270,9 +279,10 @@ def _node_argv(name: str, namespace: str, params: list[str]) -> list[str]:
     the simulator on the first CPU, the controller on the last (through ``taskset(1)``), and
     ``timeline``: the nodes with marks at the points of the round trip, and ``null_simulator``,
     ``null_controller``: that node's own work per lock-step period removed, its messages kept
-    (``_whatif.py``; lock-step only: where a period goes).
+    (``_whatif.py``; lock-step only: where a period goes), and ``composed``: lock-step with
+    both nodes in one process (the ``lockstep`` runner, ``asoc_ugv_control.lockstep_runner``).
     """
-    items = [v for v in VARIANT.split(",") if v and not v.startswith("env:") and v not in ("pin", *_WHATIF)]
+    items = [v for v in VARIANT.split(",") if v and not v.startswith("env:") and v not in ("pin", "composed", *_WHATIF)]
     extra = [v for v in items if ":=" in v]
     tree = next((v.split("=", 1)[1] for v in items if v.startswith("tree=")), None)
     runtime = [v for v in items if ":=" not in v and not v.startswith("tree=") and v != "stock"]
@@ -291,7 +301,9 @@ def _node_argv(name: str, namespace: str, params: list[str]) -> list[str]:
         argv = ["env", *environment, *argv]
     if "pin" in VARIANT.split(","):  # each node on a CPU of its own: the simulator the first, the controller the last
         argv = ["taskset", "-c", "0" if name == "simulator" else str((os.cpu_count() or 1) - 1), *argv]
-    argv += ["--ros-args", "--params-file", str(CONFIG), "-r", f"__ns:={namespace}"]
+    argv += ["--ros-args", "--params-file", str(CONFIG)]
+    if name != "lockstep":  # (the one-process runner names its nodes: its vehicle's namespace is the simulator's)
+        argv += ["-r", f"__ns:={namespace}"]
     for p in [*params, *extra]:
         argv += ["-p", p]
     return argv
@@ -648,20 +660,30 @@ def run_lockstep(
     global TIMELINE_DIR  # noqa: PLW0603  (the variant timeline's marks of this run)
     monitor.reset()
     TIMELINE_DIR = log_dir / "lockstep"
+    composed = "composed" in VARIANT.split(",")
     with Procs(log_dir / "lockstep", env) as procs:
-        sim = procs.start("simulator", _node_argv("simulator", namespace, [
-            "time_mode:=lockstep", "physics_rate:=1000.0", f"lockstep_period:={LOCKSTEP_PERIOD}"]))
-        ctl = procs.start("controller", _node_argv("controller", namespace, [
-            f"control_rate:={CONTROL_RATE}", "lockstep:=true", "use_sim_time:=true"]))
+        if composed:  # one process: the simulator with its vehicle in the bench's namespace, and its controller
+            monitor.listen_root_diagnostics()
+            sim = ctl = procs.start("controller", _node_argv("lockstep", namespace, [
+                "simulator:physics_rate:=1000.0", f"simulator:lockstep_period:={LOCKSTEP_PERIOD}",
+                f"simulator:vehicles:=[{namespace.strip('/')}]"]))
+        else:
+            sim = procs.start("simulator", _node_argv("simulator", namespace, [
+                "time_mode:=lockstep", "physics_rate:=1000.0", f"lockstep_period:={LOCKSTEP_PERIOD}"]))
+            ctl = procs.start("controller", _node_argv("controller", namespace, [
+                f"control_rate:={CONTROL_RATE}", "lockstep:=true", "use_sim_time:=true"]))
         monitor.send_path(figure_eight_poses())
         _wait_tracking(monitor, procs, 60.0)
         monitor.spin_for(1.0)
-        cpu = CpuWindow({"simulator": sim.pid, "controller": ctl.pid, "monitor": os.getpid()})
+        cpu = CpuWindow({"simulator": sim.pid, "monitor": os.getpid()} if composed else
+                        {"simulator": sim.pid, "controller": ctl.pid, "monitor": os.getpid()})
         cpu.start()
         t0 = time.monotonic()
         monitor.spin_for(duration, lambda: bool(procs.dead()))
         t1 = time.monotonic()
         out = cpu.stop()
+        if composed:  # (the process's CPU is said as the simulator's: both nodes' work)
+            out["cpu_controller_pct"] = 0.0
         if procs.dead():
             name = procs.dead()[0]
             raise BenchFailure(f"{name} died during the window:\n{procs.log(name)}")

@@ -260,6 +260,7 @@ def test_setup_py_declares_the_expected_scripts() -> None:
     expected = {
         "simulator",
         "controller",
+        "lockstep",
         "send_path",
         "recorder",
         "replay",

@@ -373,6 +373,34 @@ def test_lockstep_builds_paths_at_the_tick(context: Context) -> None:
         ctl.destroy_node()
 
 
+@pytest.mark.parametrize("sim_time", [False, True])
+def test_lockstep_node_clock_is_the_states_time(context: Context, sim_time: bool) -> None:
+    # In lock-step the node clock is the simulation's: set from each state's stamp without
+    # use_sim_time (no /clock subscription), from /clock by rclpy with it.
+    ctl = ControllerNode(context=context, parameter_overrides=vehicle_overrides(
+        {"lockstep": True, "use_sim_time": sim_time}))
+    try:
+        clock_subs = [s for s in ctl.subscriptions if s.topic_name == "/clock"]
+        assert len(clock_subs) == int(sim_time)
+        assert (ctl._state_clock is None) == sim_time
+        if sim_time:
+            return
+        assert ctl.get_clock().now().nanoseconds == 0  # ROS time, before the first state (as before a /clock)
+        poses = np.array([(0.0, 0.0, 0.0), (1.0, 0.0, 0.0)])
+        ctl._on_path(serialize_message(poses_to_path(poses, None, "odom", 0, PathMsg, PoseStamped)))
+        for k, stamp in enumerate((5_000_000, 10_000_000, 2_000_000_015)):
+            _feed_state(ctl, stamp, 0.0, 0.0)
+            assert ctl.get_clock().now().nanoseconds == stamp, k
+    finally:
+        ctl.destroy_node()
+    timer = ControllerNode(context=context, parameter_overrides=vehicle_overrides({}))  # timer mode: the system clock
+    try:
+        assert timer._state_clock is None
+        assert abs(timer.get_clock().now().nanoseconds - time.time_ns()) < 5e9
+    finally:
+        timer.destroy_node()
+
+
 def test_simulator_rejects_a_command_that_does_not_decode(context: Context) -> None:
     from asoc_ugv_sim.cdr_templates import float64_array_template
 
