@@ -564,8 +564,11 @@ class ControllerNode(Node):
         if (self._stats.ticks - 1) % self.config.reference_every:
             return
         state_ns = self._odom.stamp_ns if self._odom is not None else now_ns
-        self._pub_ref.publish(self._ref_msg.fill(state_ns, reference_values(self._ref_values, ref)))
-        self._pub_err.publish(self._err_msg.fill(state_ns, error_values(self._err_values, state.pose, ref)))
+        # (volatile topics: while nobody subscribes, nothing to build)
+        if self._pub_ref.get_subscription_count():
+            self._pub_ref.publish(self._ref_msg.fill(state_ns, reference_values(self._ref_values, ref)))
+        if self._pub_err.get_subscription_count():
+            self._pub_err.publish(self._err_msg.fill(state_ns, error_values(self._err_values, state.pose, ref)))
 
     def _velocity_reference(self, state: MeasuredState) -> Reference | None:
         """The reference of the velocity commands; the active stop once the last one is too old."""

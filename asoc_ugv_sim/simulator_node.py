@@ -470,7 +470,9 @@ class SimulatorNode(Node):
     # -- publishing ----------------------------------------------------------------------------
 
     def _publish_clock(self) -> None:
-        self._pub_clock.publish(self._clock.fill(self._stamp_ns(), ()))  # type: ignore[union-attr]
+        # (volatile: while nobody subscribes, as the controllers of the lockstep runner, nothing to send)
+        if self._pub_clock.get_subscription_count():  # type: ignore[union-attr]
+            self._pub_clock.publish(self._clock.fill(self._stamp_ns(), ()))  # type: ignore[union-attr]
 
     def _publish_states(self, slots: Sequence[VehicleSlot] | None = None, clock: bool = True) -> None:
         """Publish /clock (sim stamps) and the state topics and /tf of ``slots`` (default: every vehicle).

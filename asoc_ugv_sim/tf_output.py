@@ -133,7 +133,12 @@ class TfOutput:
         self._values = np.empty((3 * model.n + 1, 7))
 
     def publish(self, stamp_ns: int, x: np.ndarray, base_pose: np.ndarray | None) -> None:
-        """Publish /tf at state ``x``; ``base_pose`` (X, Y, phi) replaces the state's pose in ``odom`` unless None."""
+        """Publish /tf at state ``x``; ``base_pose`` (X, Y, phi) replaces the state's pose in ``odom`` unless None.
+
+        Not even built while nobody subscribes (/tf is volatile: a message nobody takes is lost anyway).
+        """
+        if not self._pub.get_subscription_count():
+            return
         values = transform_values(self._model, x, self._values, base_pose=base_pose)
         self._pub.publish(self._cdr.fill_values(stamp_ns, values))
 

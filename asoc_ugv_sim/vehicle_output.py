@@ -105,9 +105,12 @@ class VehicleOutput:
         timed = bool(odo.output.period_ns or odo.output.latency_ns)  # samples of their own: never decimated
         if timed or number % self.wheel_odom_every == 0:
             sim_ns = slot.step_ns(k) if k is not None else stamp_ns
+            wanted = self.pub_wheel_odom.get_subscription_count() > 0  # (volatile: nobody, nothing to send)
             for sample in odo.deliver(sim_ns):  # by default: the estimate now
-                self.pub_wheel_odom.publish(self._wheel_odom.fill(sample.stamp_ns + stamp_ns - sim_ns, _odometry_values(
-                    self._odom_values, sample.pose, sample.velocity)))
+                if wanted:
+                    self.pub_wheel_odom.publish(self._wheel_odom.fill(
+                        sample.stamp_ns + stamp_ns - sim_ns,
+                        _odometry_values(self._odom_values, sample.pose, sample.velocity)))
         if self.tf is not None and number % self.tf_every == 0:
             self.tf.publish(stamp_ns, slot.x, odo.pose if tf_wheel else None)
 

@@ -202,6 +202,47 @@ def test_fleet_node_names_lockstep_and_decimation(context: Context) -> None:
         probe.destroy_node()
 
 
+def test_auxiliary_topics_are_not_built_while_nobody_subscribes(context: Context) -> None:
+    # /clock, /tf and /wheel_odom are volatile: with no subscription a message is lost anyway, so
+    # the simulator does not build it (the lockstep runner's controllers take no /clock); a
+    # subscription that comes gets them from then on
+    vehicle = load_params_section(CONFIG)["vehicle"]
+    overrides = [Parameter(f"vehicle.{k}", value=v) for k, v in vehicle.items()]
+    overrides += [Parameter("time_mode", value="lockstep"), Parameter("log_period", value=0.0),
+                  Parameter("tf_decimation", value=1), Parameter("wheel_odom_decimation", value=1)]
+    sim = SimulatorNode(context=context, parameter_overrides=overrides)
+    out = sim.outputs[0]
+    sent: dict[str, int] = {"clock": 0, "tf": 0, "wheel": 0}
+    for key, pub in (("clock", sim._pub_clock), ("tf", out.tf._pub), ("wheel", out.pub_wheel_odom)):  # type: ignore[union-attr]
+        publish = pub.publish
+
+        def counted(msg: Any, key: str = key, publish: Any = publish) -> None:
+            sent[key] += 1
+            publish(msg)
+
+        pub.publish = counted
+    probe = rclpy.create_node("probe", context=context)
+    try:
+        tau = Float64MultiArray(data=[0.5] * 8)
+        for _ in range(5):
+            sim._on_command(0, tau)
+        assert sim.fleet.periods == 5 and sent == {"clock": 0, "tf": 0, "wheel": 0}
+        got: list[Any] = []
+        probe.create_subscription(TFMessage, "/tf", got.append, DEEP)
+        probe.create_subscription(Clock, "/clock", got.append, DEEP)
+        probe.create_subscription(Odometry, "/wheel_odom", got.append, DEEP)
+        deadline = time.monotonic() + 30.0
+        while not all(p.get_subscription_count() for p in (sim._pub_clock, out.tf._pub, out.pub_wheel_odom)):  # type: ignore[union-attr]
+            assert time.monotonic() < deadline
+            time.sleep(0.02)
+        for _ in range(5):
+            sim._on_command(0, tau)
+        assert sent == {"clock": 5, "tf": 5, "wheel": 5}
+    finally:
+        sim.destroy_node()
+        probe.destroy_node()
+
+
 def _stamp(msg: Any) -> int:
     return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
 

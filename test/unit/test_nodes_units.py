@@ -401,6 +401,38 @@ def test_lockstep_node_clock_is_the_states_time(context: Context, sim_time: bool
         timer.destroy_node()
 
 
+def test_reference_and_error_are_not_built_while_nobody_subscribes(context: Context) -> None:
+    ctl = ControllerNode(context=context, parameter_overrides=vehicle_overrides(
+        {"lockstep": True, "reference_decimation": 1}))
+    sent = {"ref": 0, "err": 0}
+    for key, pub in (("ref", ctl._pub_ref), ("err", ctl._pub_err)):
+        publish = pub.publish
+
+        def counted(msg: Any, key: str = key, publish: Any = publish) -> None:
+            sent[key] += 1
+            publish(msg)
+
+        pub.publish = counted
+    probe = rclpy.create_node("probe", context=context)
+    try:
+        poses = np.array([(0.0, 0.0, 0.0), (1.0, 0.0, 0.0)])
+        ctl._on_path(serialize_message(poses_to_path(poses, None, "odom", 0, PathMsg, PoseStamped)))
+        for k in range(3):
+            _feed_state(ctl, 5_000_000 * (k + 1), 0.0, 0.0)
+        assert ctl.tracker.status == "tracking" and sent == {"ref": 0, "err": 0}
+        probe.create_subscription(Odometry, "/controller/reference", lambda m: None, 10)
+        deadline = time.monotonic() + 30.0
+        while not ctl._pub_ref.get_subscription_count():
+            assert time.monotonic() < deadline
+            time.sleep(0.02)
+        for k in range(3, 6):
+            _feed_state(ctl, 5_000_000 * (k + 1), 0.0, 0.0)
+        assert sent == {"ref": 3, "err": 0}
+    finally:
+        ctl.destroy_node()
+        probe.destroy_node()
+
+
 def test_simulator_rejects_a_command_that_does_not_decode(context: Context) -> None:
     from asoc_ugv_sim.cdr_templates import float64_array_template
 
