@@ -15,6 +15,8 @@ import math
 
 import numpy as np
 
+from ._path_kernels import polyline_at
+
 __all__ = ["Polyline", "RateProfile", "TimedMap"]
 
 
@@ -200,31 +202,13 @@ class Polyline:
         return (self._p[0], self.v_out[0], zero), (self._p[-1], self.v_in[-1], zero)
 
     def scalar(self, s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(position, velocity, acceleration), each (3,), at path time ``s`` [s] (right-continuous)."""
-        sk = self._s
-        i = int(np.searchsorted(sk, s, side="right")) - 1  # last knot at or before s, -1 if none
-        if i < 0:
-            return self._p[0].copy(), np.zeros(3), np.zeros(3)
-        pos = self._p[i] + self.v_out[i] * (s - sk[i])
-        vel = self.v_out[i].copy()
-        acc = np.zeros(3)
-        # blend of knot i (s after it) or of knot i + 1 (s before it); they never overlap
-        h = self._h[i]
-        since = s - sk[i]  # [s] path time since knot i
-        if since < h:
-            gap = since - h
-            pos += self._dv[i] * (gap * gap / (4.0 * h))
-            vel += self._dv[i] * (gap / (2.0 * h))
-            acc[:] = self._acc[i]
-        elif i + 1 < sk.shape[0]:
-            h = self._h[i + 1]
-            until = sk[i + 1] - s  # [s] path time until knot i + 1
-            if until <= h:  # right-continuous: the ramp's acceleration from its first instant
-                gap = h - until
-                pos += self._dv[i + 1] * (gap * gap / (4.0 * h))
-                vel += self._dv[i + 1] * (gap / (2.0 * h))
-                acc[:] = self._acc[i + 1]
-        return pos, vel, acc
+        """(position, velocity, acceleration), each (3,), at path time ``s`` [s] (right-continuous).
+
+        Compiled (:func:`~asoc_ugv_control._path_kernels.polyline_at`): before the first knot the
+        first pose at rest; on the segment after the last knot at or before ``s``, plus the blend
+        of that knot (``s`` within its half-width after it) or of the next (within it before).
+        """
+        return polyline_at(self._s, self._p, self.v_out, self._dv, self._h, self._acc, float(s))
 
     def many(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Vectorised :meth:`scalar`: each (T, 3)."""

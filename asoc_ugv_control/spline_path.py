@@ -42,6 +42,8 @@ from collections.abc import Callable
 import numpy as np
 from scipy.interpolate import CubicSpline
 
+from ._path_kernels import spline_at
+
 __all__ = ["Quintic", "SplineBody", "is_sampled_curve", "shortest_join", "shortest_quintic"]
 
 MAX_TURN = math.radians(20.0)  # [rad] a larger turn of the direction of travel at a pose is a corner
@@ -122,13 +124,7 @@ class SplineBody:
         """(position, velocity, acceleration), each (3,), at path time ``s`` [s]."""
         if s < 0.0 or s > self.length:
             return self.knots[0 if s < 0.0 else -1].copy(), np.zeros(3), np.zeros(3)
-        i = min(int(np.searchsorted(self._x, s, side="right")) - 1, self._x.shape[0] - 2)
-        c = self._c[:, i, :]
-        d = s - self._x[i]
-        pos = ((c[0] * d + c[1]) * d + c[2]) * d + c[3]
-        vel = (3.0 * c[0] * d + 2.0 * c[1]) * d + c[2]
-        acc = 6.0 * c[0] * d + 2.0 * c[1]
-        return pos, vel, acc
+        return spline_at(self._x, self._c, float(s))  # (compiled: the numpy of many, point by point)
 
     def end_states(self) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
         """((p, v, a) at path time 0, (p, v, a) at the last pose)."""

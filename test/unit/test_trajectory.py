@@ -302,3 +302,64 @@ def test_bad_shape_arguments() -> None:
         make_path("square", size=0.0)
     with pytest.raises(ShapeError, match="steps"):
         make_path("step", steps=0)
+
+
+def _spline_in_numpy(body: object, s: float) -> tuple[np.ndarray, ...]:
+    """SplineBody.scalar as it was written in numpy (the reference of its compiled sample)."""
+    x, c3 = body._x, body._c  # type: ignore[attr-defined]
+    i = min(int(np.searchsorted(x, s, side="right")) - 1, x.shape[0] - 2)
+    c = c3[:, i, :]
+    d = s - x[i]
+    return (((c[0] * d + c[1]) * d + c[2]) * d + c[3], (3.0 * c[0] * d + 2.0 * c[1]) * d + c[2],
+            6.0 * c[0] * d + 2.0 * c[1])
+
+
+def _polyline_in_numpy(body: object, s: float) -> tuple[np.ndarray, ...]:
+    """Polyline.scalar as it was written in numpy (the reference of its compiled sample)."""
+    b: object = body
+    sk = b._s  # type: ignore[attr-defined]
+    i = int(np.searchsorted(sk, s, side="right")) - 1
+    if i < 0:
+        return b._p[0].copy(), np.zeros(3), np.zeros(3)  # type: ignore[attr-defined]
+    pos = b._p[i] + b.v_out[i] * (s - sk[i])  # type: ignore[attr-defined]
+    vel, acc = b.v_out[i].copy(), np.zeros(3)  # type: ignore[attr-defined]
+    h, since = b._h[i], s - sk[i]  # type: ignore[attr-defined]
+    if since < h:
+        gap = since - h
+        pos += b._dv[i] * (gap * gap / (4.0 * h))  # type: ignore[attr-defined]
+        vel += b._dv[i] * (gap / (2.0 * h))  # type: ignore[attr-defined]
+        acc[:] = b._acc[i]  # type: ignore[attr-defined]
+    elif i + 1 < sk.shape[0]:
+        h, until = b._h[i + 1], sk[i + 1] - s  # type: ignore[attr-defined]
+        if until <= h:
+            gap = h - until
+            pos += b._dv[i + 1] * (gap * gap / (4.0 * h))  # type: ignore[attr-defined]
+            vel += b._dv[i + 1] * (gap / (2.0 * h))  # type: ignore[attr-defined]
+            acc[:] = b._acc[i + 1]  # type: ignore[attr-defined]
+    return pos, vel, acc
+
+
+@pytest.mark.parametrize(("shape", "timed"), [("circle", True), ("figure_eight", True), ("circle", False),
+                                              ("step", False)])
+def test_compiled_point_samples_are_the_numpy_ones_bit_for_bit(shape: str, timed: bool) -> None:
+    # The lock-step controller samples its reference every period: the bodies' scalar() is
+    # compiled, with the operations of the numpy it replaced, coordinate by coordinate
+    # (timed curves: a spline; untimed paths: segments with blends)
+    from asoc_ugv_control.path_pieces import Polyline
+    from asoc_ugv_control.spline_path import SplineBody
+
+    poses = make_path(shape, size=5.0)
+    stamps = np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(poses[:, :2], axis=0).T)))) if timed else None
+    traj = Trajectory.from_poses(poses, stamps, nominal_speed=1.0)
+    body = traj._body  # type: ignore[attr-defined]
+    reference = _spline_in_numpy if isinstance(body, SplineBody) else _polyline_in_numpy
+    assert isinstance(body, SplineBody if timed else Polyline)
+    rng = np.random.default_rng(3)
+    knots = np.asarray(body.knot_times)
+    points = np.concatenate([rng.uniform(-0.5, body.length + 0.5, 400), knots, np.nextafter(knots, -np.inf),
+                             np.nextafter(knots, np.inf), [0.0, body.length]])
+    for s in points:
+        if isinstance(body, SplineBody) and not 0.0 <= s <= body.length:
+            continue  # (out of range: the first or last pose at rest, in Python as before)
+        for got, want in zip(body.scalar(float(s)), reference(body, float(s)), strict=True):
+            assert got.view(np.int64).tolist() == np.asarray(want).view(np.int64).tolist(), (shape, s)
