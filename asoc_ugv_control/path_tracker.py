@@ -543,9 +543,9 @@ class PathTracker:
         cfg = self.config
         ref = out.reference.position  # type: ignore[union-attr]
         ended = t >= self._trajectory.duration  # type: ignore[union-attr]
-        reached = (math.hypot(pose[0] - ref[0], pose[1] - ref[1]) <= cfg.xy_goal_tolerance
-                   and abs(float(wrap_angle(pose[2] - ref[2]))) <= cfg.yaw_goal_tolerance)
-        if ended and reached:
+        # (reached only matters once the reference has ended)
+        if ended and (math.hypot(pose[0] - ref[0], pose[1] - ref[1]) <= cfg.xy_goal_tolerance
+                      and abs(float(wrap_angle(float(pose[2] - ref[2])))) <= cfg.yaw_goal_tolerance):
             self._complete = True
             self._base_status = COMPLETE
             self._set_status(COMPLETE, out)

@@ -57,6 +57,7 @@ def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
     (a small tracking error stays exact: ``pi - mod(pi - a, 2 pi)`` would round 1e-20 to 0).
     """
     if isinstance(angle, float):  # a scalar (the laws' heading error, every tick): no array round trip
+        angle = float(angle)  # (a numpy float64 in Python floats: the same value, cheaper operations)
         w = angle - _TWO_PI * round(angle / _TWO_PI)  # round() halves to even, as np.rint
         return float(w + _TWO_PI if w <= -math.pi else w)
     a = np.asarray(angle, dtype=float)
