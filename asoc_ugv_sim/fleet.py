@@ -248,8 +248,8 @@ class VehicleSlot:
         steps, k0 = self._odometry_due
         if steps:
             self._odometry_due = (0, 0)
-            for s in range(steps):
-                self._odometry.update(self._dtheta[s], self._sw0[s], self._sw1[s], self.dt, self.step_ns(k0 + s + 1))
+            self._odometry.update_steps(self._dtheta[:steps], self._sw0[:steps], self._sw1[:steps], self.dt,
+                                        [self.step_ns(k0 + s + 1) for s in range(steps)])
 
     def step_ns(self, k: int) -> int:
         """Simulated time [ns] of step ``k`` (the wheel odometry sensors' clock)."""

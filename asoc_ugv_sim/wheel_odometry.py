@@ -128,6 +128,18 @@ class WheelOdometry:
         """
         _odometry_step(self.pose, self.velocity, dtheta, swivel0, swivel1, dt, self._px, self._py, self._r, self._h_lo)
 
+    def update_steps(self, dtheta: np.ndarray, swivel0: np.ndarray, swivel1: np.ndarray, dt: float) -> None:
+        """:meth:`update` for each row of ``dtheta`` (S, 2n), ``swivel0``/``swivel1`` (S, n), in one compiled call."""
+        _odometry_steps(self.pose, self.velocity, dtheta, swivel0, swivel1, dt, self._px, self._py, self._r,
+                        self._h_lo)
+
+
+@njit(cache=True, nogil=True)
+def _odometry_steps(pose, vel, dtheta, sw0, sw1, dt, px, py, r, hl):  # noqa: ANN001, ANN202, PLR0917 (numba kernel: untyped positional arrays)
+    """:func:`_odometry_step` for each row of ``dtheta``, ``sw0``, ``sw1`` in turn."""
+    for k in range(dtheta.shape[0]):
+        _odometry_step(pose, vel, dtheta[k], sw0[k], sw1[k], dt, px, py, r, hl)
+
 
 @njit(cache=True, nogil=True)
 def _odometry_step(pose, vel, dtheta, sw0, sw1, dt, px, py, r, hl):  # noqa: ANN001, ANN202, PLR0917 (numba kernel: untyped positional arrays)

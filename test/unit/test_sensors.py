@@ -126,6 +126,25 @@ def test_defaults_are_the_ideal_odometry_bit_for_bit() -> None:
     assert sample.stamp_ns == 123 and np.array_equal(sample.pose, plain.pose)
 
 
+@pytest.mark.parametrize("config", [None, SensorConfig(wheel_slip_noise=0.01, sensor_seed=4),
+                                    SensorConfig(wheel_odom_rate=50.0, wheel_odom_latency=0.004)])
+def test_steps_in_one_call_are_the_steps_one_by_one_bit_for_bit(config: SensorConfig | None) -> None:
+    # The simulator hands a lock-step period's physics steps to the sensor in one call: the
+    # ideal default in one compiled loop, other settings step by step; the estimate and the
+    # samples are those of the steps one by one
+    batch, single = OdometrySensor(TABLE2, config), OdometrySensor(TABLE2, config)
+    rng = np.random.default_rng(8)
+    for period in range(40):
+        d, sw0, sw1 = rng.normal(0, 0.01, (5, 8)), rng.normal(0, 0.3, (5, 4)), rng.normal(0, 0.3, (5, 4))
+        times = [round((5 * period + k + 1) * DT * 1e9) for k in range(5)]
+        batch.update_steps(d, sw0, sw1, DT, times)
+        for k in range(5):
+            single.update(d[k], sw0[k], sw1[k], DT, times[k])
+        assert batch.pose.tobytes() == single.pose.tobytes() and batch.velocity.tobytes() == single.velocity.tobytes()
+        got, want = list(batch.deliver(times[-1])), list(single.deliver(times[-1]))
+        assert [(a.stamp_ns, a.pose.tobytes()) for a in got] == [(b.stamp_ns, b.pose.tobytes()) for b in want]
+
+
 def test_seeded_noise_is_reproducible_and_seeds_differ() -> None:
     def run(seed: int) -> np.ndarray:
         cfg = SensorConfig(encoder_counts_per_rev=2048, wheel_radius_error_sd=0.01, wheel_slip_noise=0.05,
