@@ -82,7 +82,7 @@ def _law(x, pd, vd, ad, kp, kd, prm, pts, exact, dist, limit, yaw_weight, hold, 
 
 
 @njit(**_OPTS)
-def checked_law(pose, velocity, alpha, omega, pd, vd, ad, x, kp, kd, prm, pts, exact, dist, limit, yaw_weight, hold,  # noqa: PLR0917 (numba kernel: untyped positional arrays)
+def checked_law(pose, velocity, alpha, omega, pd, vd, ad, x, kp, kd, prm, pts, exact, dist, limit, yaw_weight, hold,
                 xc, aq, tau, scratch, state, amat):
     """``InverseDynamicsController.compute`` in one call: the measured state into ``x``, the checks, :func:`_law`.
 

@@ -16,7 +16,7 @@ _OPTS = {"cache": True, "fastmath": False, "nogil": True, "error_model": "numpy"
 
 
 @njit(**_OPTS)
-def spline_at(x, c, s):  # noqa: ANN001, ANN201 (numba kernel: untyped arrays)
+def spline_at(x, c, s):
     """Cubic ``c`` (4, K - 1, 3) (highest power first) on breakpoints ``x`` (K,) at ``0 <= s <= x[-1]``."""
     i = np.searchsorted(x, s, side="right") - 1
     i = min(i, x.shape[0] - 2)
@@ -31,7 +31,7 @@ def spline_at(x, c, s):  # noqa: ANN001, ANN201 (numba kernel: untyped arrays)
 
 
 @njit(**_OPTS)
-def polyline_at(sk, p, v_out, dv, h, acc_k, s):  # noqa: ANN001, ANN201, PLR0917 (numba kernel: untyped arrays)
+def polyline_at(sk, p, v_out, dv, h, acc_k, s):
     """Straight segments through knots ``p`` (K, 3) at ``sk`` (K,) with parabolic blends (``Polyline``) at ``s``."""
     i = np.searchsorted(sk, s, side="right") - 1
     pos, vel, acc = np.empty(3), np.empty(3), np.zeros(3)

@@ -563,12 +563,7 @@ class ControllerNode(Node):
         # Decimated (reference_decimation): in lock-step two messages per step would cost as much as the loop.
         if (self._stats.ticks - 1) % self.config.reference_every:
             return
-        state_ns = self._odom.stamp_ns if self._odom is not None else now_ns
-        # (volatile topics: while nobody subscribes, nothing to build)
-        if self._pub_ref.get_subscription_count():
-            self._pub_ref.publish(self._ref_msg.fill(state_ns, reference_values(self._ref_values, ref)))
-        if self._pub_err.get_subscription_count():
-            self._pub_err.publish(self._err_msg.fill(state_ns, error_values(self._err_values, state.pose, ref)))
+        self._publish_reference(self._odom.stamp_ns if self._odom is not None else now_ns, state.pose, ref)
 
     def _velocity_reference(self, state: MeasuredState) -> Reference | None:
         """The reference of the velocity commands; the active stop once the last one is too old."""
@@ -611,6 +606,13 @@ class ControllerNode(Node):
         for status in out.statuses:
             self._pub_status.publish(String(data=status))
         self.action.observe(out, self.tracker.stopped(self._now_ns))
+
+    def _publish_reference(self, stamp_ns: int, pose: np.ndarray, ref: Reference) -> None:
+        """~/reference and ~/tracking_error stamped ``stamp_ns`` (volatile: while nobody subscribes, not built)."""
+        if self._pub_ref.get_subscription_count():
+            self._pub_ref.publish(self._ref_msg.fill(stamp_ns, reference_values(self._ref_values, ref)))
+        if self._pub_err.get_subscription_count():
+            self._pub_err.publish(self._err_msg.fill(stamp_ns, error_values(self._err_values, pose, ref)))
 
     def _publish_torque(self, tau: np.ndarray) -> None:
         publish_timed(self._pub_cmd, self._cmd_msg, tau, self._stats, self.get_logger())

@@ -78,11 +78,13 @@ def _limit(value: float) -> float:
     return limit
 
 
-def _float_arrays(n: int, pose: Vector, velocity: Vector, alpha: Vector, wheel_speeds: Vector, ref: Reference) -> bool:
-    """The inputs are float64 arrays of the law's shapes (what the compiled path takes as they are)."""
-    arrays = (pose, velocity, alpha, wheel_speeds, ref.position, ref.velocity, ref.acceleration)
+def _float_arrays(n: int, arrays: tuple[Vector, ...]) -> bool:
+    """``arrays`` (pose, velocity, alpha, wheel speeds, the reference's three) are float64 arrays of the law's shapes.
+
+    What the compiled path takes as they are.
+    """
     shapes = ((3,), (3,), (n,), (2 * n,), (3,), (3,), (3,))
-    for a, shape in zip(arrays, shapes):  # (a loop: every check is a few attribute reads)
+    for a, shape in zip(arrays, shapes, strict=True):  # (a loop: every check is a few attribute reads)
         if type(a) is not np.ndarray or a.dtype != _F8 or a.shape != shape:
             return False
     return True
@@ -281,7 +283,7 @@ class InverseDynamicsController(_TorqueController):
         """
         m = self.model
         tau = np.empty(2 * self.n)
-        if _float_arrays(self.n, pose, velocity, alpha, wheel_speeds, ref):
+        if _float_arrays(self.n, (pose, velocity, alpha, wheel_speeds, ref.position, ref.velocity, ref.acceleration)):
             # the checks and the law in one compiled call (the controller node's every tick);
             # anything it refuses goes to the Python checks below, which raise as they always did
             held = _loop_kernels.checked_law(

@@ -184,7 +184,7 @@ def state_joints(x, applied, prm, pts, jv, alpha_dot, omega):
 
 
 @njit(cache=True, nogil=True)
-def state_messages(x, applied, prm, pts, jv, alpha_dot, omega, joints, joints_at, odom, odom_at):  # noqa: PLR0917 (numba kernel: untyped positional arrays)
+def state_messages(x, applied, prm, pts, jv, alpha_dot, omega, joints, joints_at, odom, odom_at):
     """:func:`state_joints`, and the values of both state messages written where their templates hold them.
 
     ``joints[joints_at[j]] = jv[j]`` (the /joint_states template's 9n values) and ``odom[odom_at[j]]``

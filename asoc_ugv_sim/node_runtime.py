@@ -210,7 +210,7 @@ def _run(
     from rclpy.executors import ExternalShutdownException  # noqa: PLC0415 (lazy: rclpy is slow to import)
     from rclpy.task import Future  # noqa: PLC0415 (lazy: rclpy is slow to import)
 
-    from .node_params import NodeContext, UnknownParameterError, check_overrides  # noqa: PLC0415 (imports rclpy)
+    from .node_params import UnknownParameterError  # noqa: PLC0415 (imports rclpy)
 
     stop = Future()
     wake: list[Any] = []  # the guard condition, once the node exists
@@ -222,10 +222,7 @@ def _run(
         wake[0].trigger()
 
     name, _ = node_identity(argv, prog)
-    rules = param_rules(argv)
-    per_node = {n: ([sec for sec in sections if sec[1] in ("/**", n)], [r.name for r in rules if r.node == n])
-                for n in nodes}
-    context = NodeContext(sections, override_names(argv, name), per_node=per_node)
+    context = _node_context(argv, name, sections, nodes)
     if not _init(prog, argv, context, nodes):
         return 2
     old_int = signal.signal(signal.SIGINT, on_signal)
@@ -235,10 +232,7 @@ def _run(
     try:
         try:
             node = factory(context=context)
-            if nodes:  # the qualified rules were checked by each node; a plain one must be somebody's
-                check_overrides(node, [r.name for r in rules if r.node is None], others=node.companions)
-            else:
-                check_overrides(node)  # nodes without a vehicle block (recorder, replay) are checked here
+            _check_plain_overrides(node, argv, nodes)
         except UnknownParameterError as exc:
             _say(f"{prog}: {exc}")
             return 2
@@ -266,6 +260,31 @@ def _run(
         signal.signal(signal.SIGINT, old_int)
         signal.signal(signal.SIGTERM, old_term)
     return code
+
+
+def _check_plain_overrides(node: Any, argv: list[str], nodes: tuple[str, ...]) -> None:
+    """Refuse a ``-p`` no node of the process declares (raises UnknownParameterError).
+
+    One node: every rule meant for it (nodes without a vehicle block, the recorder and the
+    replay, are checked here only). Several: each checked its qualified rules as it was
+    built; a plain one must be declared by one of them.
+    """
+    from .node_params import check_overrides  # noqa: PLC0415 (imports rclpy)
+
+    if nodes:
+        check_overrides(node, [r.name for r in param_rules(argv) if r.node is None], others=node.companions)
+    else:
+        check_overrides(node)
+
+
+def _node_context(argv: list[str], name: str, sections: list[ParamsFileSection], nodes: tuple[str, ...]) -> Any:
+    """The NodeContext of the command line: its sections and ``-p`` names, per node for several ``nodes``."""
+    from .node_params import NodeContext  # noqa: PLC0415 (imports rclpy)
+
+    rules = param_rules(argv)
+    per_node = {n: ([sec for sec in sections if sec[1] in ("/**", n)], [r.name for r in rules if r.node == n])
+                for n in nodes}
+    return NodeContext(sections, override_names(argv, name), per_node=per_node)
 
 
 def _init(prog: str, argv: list[str], context: Any, nodes: tuple[str, ...] = ()) -> bool:

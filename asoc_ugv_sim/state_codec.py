@@ -11,14 +11,15 @@ through ``rclpy.serialization`` and gives the same samples.
 
 from __future__ import annotations
 
+import itertools
 import struct
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-__all__ = ["JointSample", "JointStateDecoder", "OdometrySample", "StateDecodeError", "decode_float64_array", "decode_joint_state",
-           "decode_odometry"]
+__all__ = ["JointSample", "JointStateDecoder", "OdometrySample", "StateDecodeError", "decode_float64_array",
+           "decode_joint_state", "decode_odometry"]
 
 _ENCAPSULATION = 4  # [bytes] CDR header before the payload; its second byte is 1 for little endian
 _STAMP = struct.Struct("<iI")
@@ -223,12 +224,12 @@ class JointStateDecoder:
         if not sample.position.size:  # (no fixed grid for the arrays: left to decode_joint_state)
             return
         self._counts_at = _ENCAPSULATION + counts[0]
-        self._counts = struct.Struct("<I" + "".join(f"{b - a - 4}xI" for a, b in zip(counts, counts[1:])))
+        self._counts = struct.Struct("<I" + "".join(f"{b - a - 4}xI" for a, b in itertools.pairwise(counts)))
         self._expected = (sample.position.size, sample.velocity.size, sample.effort.size)
         self._fixed = data[_ENCAPSULATION + 8 : _ENCAPSULATION + counts[0]]
         self._start = _ENCAPSULATION + first
         self._slices = tuple(slice((v - first) // 8, (v - first) // 8 + n) if n else slice(0, 0)
-                             for v, n in zip(values, self._expected))  # type: ignore[assignment]
+                             for v, n in zip(values, self._expected, strict=True))  # type: ignore[assignment]
         self._sample = sample
         self._length = len(data)
 

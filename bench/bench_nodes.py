@@ -682,6 +682,7 @@ def run_lockstep(
         monitor.spin_for(duration, lambda: bool(procs.dead()))
         t1 = time.monotonic()
         out = cpu.stop()
+        out["composed"] = composed
         if composed:  # (the process's CPU is said as the simulator's: both nodes' work)
             out["cpu_controller_pct"] = 0.0
         if procs.dead():
@@ -708,8 +709,9 @@ def run_lockstep(
 
 def print_lockstep(r: dict[str, Any]) -> None:
     """Print the results of part 4."""
+    where = "in one process (the lockstep runner)" if r.get("composed") else "in two processes"
     print(f"## 4. lock-step closed loop: simulator (lockstep, 5 ms periods of 5 physics steps) + controller "
-          f"(lockstep:=true), {r['wall_s']:.0f} s window")
+          f"(lockstep:=true) {where}, {r['wall_s']:.0f} s window")
     if "speed" in r:
         print(
             f"simulated {r['sim_seconds']:.1f} s in {r['wall_s']:.1f} s: "
@@ -717,11 +719,21 @@ def print_lockstep(r: dict[str, Any]) -> None:
             f"(target >= 10x): {'met' if r['speed'] >= 10.0 else 'NOT met'}; "
             f"{r['speed'] * CONTROL_RATE:.0f} control periods per second"
         )
-        print(f"CPU per control period: simulator {r['cpu_us_per_period_simulator']:.0f} us, controller "
-              f"{r['cpu_us_per_period_controller']:.0f} us (a period at 5x real time is 1000 us of wall time)")
-    print(f"CPU: simulator {r['cpu_simulator_pct']:.1f} %, controller {r['cpu_controller_pct']:.1f} %, monitor "
-          f"{r['cpu_monitor_pct']:.1f} % (machine busy {r['cpu_machine_pct']:.0f} % of {100 * r['cores']} %); "
-          f"controller compute() mean {r['compute_mean_ms'] * 1e3:.1f} us; status at the end: {r['status_at_end']}")
+        if r.get("composed"):
+            print(f"CPU per control period: the process {r['cpu_us_per_period_simulator']:.0f} us (both nodes; "
+                  "a period at 5x real time is 1000 us of wall time)")
+        else:
+            print(f"CPU per control period: simulator {r['cpu_us_per_period_simulator']:.0f} us, controller "
+                  f"{r['cpu_us_per_period_controller']:.0f} us (a period at 5x real time is 1000 us of wall time)")
+    if r.get("composed"):
+        print(f"CPU: the process {r['cpu_simulator_pct']:.1f} %, monitor "
+              f"{r['cpu_monitor_pct']:.1f} % (machine busy {r['cpu_machine_pct']:.0f} % of {100 * r['cores']} %); "
+              f"controller compute() mean {r['compute_mean_ms'] * 1e3:.1f} us; status at the end: {r['status_at_end']}")
+    else:
+        print(f"CPU: simulator {r['cpu_simulator_pct']:.1f} %, controller {r['cpu_controller_pct']:.1f} %, monitor "
+              f"{r['cpu_monitor_pct']:.1f} % (machine busy {r['cpu_machine_pct']:.0f} % of {100 * r['cores']} %); "
+              f"controller compute() mean {r['compute_mean_ms'] * 1e3:.1f} us; status at the end: "
+              f"{r['status_at_end']}")
     if "timeline" in r:
         periods, legs, period = r["timeline"]
         print(f"where a period goes (medians over {periods} periods of the whole run; the median period "
@@ -753,9 +765,11 @@ def print_summary(summary: dict[tuple[str, str], list[dict[str, Any]]], variants
                          f"{med([r['controller']['cpu_controller_pct'] for r in lat]):.1f} %")
         lock = [r for r in summary.get(("lockstep", variant), []) if "speed" in r]
         if lock:
-            parts.append(f"lock-step {med([r['speed'] for r in lock]):.2f} x real time, CPU per period: simulator "
-                         f"{med([r['cpu_us_per_period_simulator'] for r in lock]):.0f} us, controller "
-                         f"{med([r['cpu_us_per_period_controller'] for r in lock]):.0f} us "
+            cpu = (f"the process {med([r['cpu_us_per_period_simulator'] for r in lock]):.0f} us"
+                   if lock[0].get("composed") else
+                   f"simulator {med([r['cpu_us_per_period_simulator'] for r in lock]):.0f} us, controller "
+                   f"{med([r['cpu_us_per_period_controller'] for r in lock]):.0f} us")
+            parts.append(f"lock-step {med([r['speed'] for r in lock]):.2f} x real time, CPU per period: {cpu} "
                          "(runs: " + ", ".join(f"{r['speed']:.2f}" for r in lock) + ")")
         wall = [r for r in summary.get(("wall", variant), []) if "physics_rate_hz" in r]
         if wall:

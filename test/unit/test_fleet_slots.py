@@ -272,7 +272,7 @@ def test_joint_values_are_the_models_rates_bit_for_bit() -> None:
 
 def test_state_messages_written_in_place_are_the_python_fills_byte_for_byte() -> None:
     """The compiled writer of /joint_states and /odom against the templates' fill of the Python values."""
-    from asoc_ugv_sim.vehicle_output import _odometry_values  # noqa: PLC0415 (the Python writer it replaced)
+    from asoc_ugv_sim.vehicle_output import _odometry_values  # (the Python writer it replaced)
 
     model = AsocModel(VehicleParams.table2())
     n = model.n
