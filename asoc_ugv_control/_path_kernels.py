@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["polyline_at", "spline_at"]
+__all__ = ["load", "polyline_at", "spline_at"]
 
 _OPTS = {"cache": True, "fastmath": False, "nogil": True, "error_model": "numpy"}
 
@@ -62,3 +62,15 @@ def polyline_at(sk, p, v_out, dv, h, acc_k, s):
             vel[j] += dv[k, j] * r
             acc[j] = acc_k[k, j]
     return pos, vel, acc
+
+
+def load() -> None:
+    """Load (compile or read from numba's cache) both kernels for the argument types the bodies pass.
+
+    Seconds on a fresh install: the controller calls it at start-up, not at the first tick of
+    its first path (which would stall the control loop).
+    """
+    x = np.arange(3.0)
+    spline_at(x, np.zeros((4, 2, 3)), 0.5)
+    k3 = np.zeros((3, 3))
+    polyline_at(x, k3, k3, k3, np.zeros(3), k3, 0.5)

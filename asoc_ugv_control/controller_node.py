@@ -110,13 +110,14 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String, UInt32
 
 from asoc_ugv_sim import interface
-from asoc_ugv_sim.cdr_templates import float64_array_template
+from asoc_ugv_sim.cdr_templates import float64_array_template, joint_state_template, odometry_template
 from asoc_ugv_sim.model import AsocModel
 from asoc_ugv_sim.node_params import config_help, declare_config, declare_vehicle_params, param, vehicle_help
 from asoc_ugv_sim.node_runtime import run_node
 from asoc_ugv_sim.params import ParameterError
 from asoc_ugv_sim.state_codec import JointSample, JointStateDecoder, OdometrySample, StateDecodeError, decode_odometry
 
+from . import _path_kernels
 from .controller_io import (
     ControlStats,
     PathDeduplicator,
@@ -285,7 +286,17 @@ def make_law(model: AsocModel, cfg: ControllerConfig) -> InverseDynamicsControll
     pose, velocity, alpha, _ = model.split(model.initial_state())
     law.compute(pose, velocity, alpha, np.zeros(2 * model.n), Reference(np.zeros(3), np.zeros(3), np.zeros(3)))
     law.reset()
+    _path_kernels.load()  # (the reference's samples: the same, at the first tick of the first path)
     return law
+
+
+def _load_state_kernel(n: int) -> None:
+    """Read one state as the simulator sends it: loads read_state's compiled kernel now, not at the first path."""
+    joints = JointStateDecoder()(joint_state_template(n).fill(0, np.zeros(9 * n)))
+    joint_map = JointMap(n)
+    joint_map.match_sample(joints)
+    odom = decode_odometry(odometry_template().fill(0, (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)))
+    read_state(odom, joints, joint_map, 0, None)
 
 
 def _law_of(model: AsocModel, cfg: ControllerConfig) -> InverseDynamicsController | KinematicController:
@@ -343,6 +354,7 @@ class ControllerNode(Node):
         self._joints: JointSample | None = None
         self._joint_map = JointMap(n)
         self._decode_joints = JointStateDecoder()  # (the simulator's layout remembered: the fast path)
+        _load_state_kernel(n)
         self._paths = 0  # paths accepted in lock-step (timer mode: the builder counts)
         self._last_answered_ns = -1
         self._log = functools.partial(log_events, self.get_logger(), throttle=_THROTTLE)  # (any thread)

@@ -376,6 +376,7 @@ class Fleet:
         # Load the compiled kernels now (numba: seconds on first use), not at the first command.
         scratch = VehicleSlot(model, "", (0.0, 0.0, 0.0), swivel=0.0, motor=motor, dt=dt)
         scratch.advance(scratch.applied)
+        scratch.advance(scratch.applied)  # (the second takes the first's wheel increments: the odometry's kernel)
         scratch.gate.motor.clamp(scratch.applied, scratch.applied)
         model.caster_rates(scratch.x)
 

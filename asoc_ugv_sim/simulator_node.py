@@ -363,6 +363,8 @@ class SimulatorNode(Node):
                           wheel_odom_every=cfg.every(cfg.wheel_odom_decimation), tf_every=cfg.every(cfg.tf_decimation))
             for slot in self.fleet.slots
         ]
+        for slot, output in zip(self.fleet.slots, self.outputs, strict=True):
+            output.prepare(slot)  # (the compiled message writer loaded now: seconds on a fresh install)
         for i, slot in enumerate(self.fleet.slots):
             self.create_subscription(Float64MultiArray, vehicle_topic(slot.name, interface.COMMAND),
                                      functools.partial(self._on_command, i), qos, raw=True)

@@ -85,6 +85,10 @@ class VehicleOutput:
         self._joints = joint_state_template(model.n)
         self._odom_values = np.empty(7)
 
+    def prepare(self, slot: VehicleSlot) -> None:
+        """Write ``slot``'s state into the state messages: loads their compiled writer at start-up, not at a publish."""
+        slot.write_state_messages(self._joints.fields, self._odom.fields)
+
     def publish(self, slot: VehicleSlot, stamp_ns: int, number: int, tf_wheel: bool, k: int | None = None) -> None:
         """Publish the state of ``slot`` stamped ``stamp_ns``: the ``number``-th state (for the decimation).
 

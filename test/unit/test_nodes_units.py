@@ -9,6 +9,9 @@ rclpy is used in-process on a context of each test's own (never the default one)
 from __future__ import annotations
 
 import math
+import os
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -431,6 +434,62 @@ def test_reference_and_error_are_not_built_while_nobody_subscribes(context: Cont
     finally:
         ctl.destroy_node()
         probe.destroy_node()
+
+
+def test_the_nodes_load_their_per_period_kernels_at_start_up() -> None:
+    # numba compiles a kernel at its first call (seconds on a fresh install, where its cache is
+    # empty): the nodes call each kernel of a control period while they start, so that a fresh
+    # install does not stall the first period of a path (a pause the safety monitor aborts on).
+    # A fresh interpreter: the kernels' dispatchers hold the signatures loaded in this process.
+    code = """
+import rclpy
+from rclpy.parameter import Parameter
+from asoc_ugv_sim.params import load_params_section
+from asoc_ugv_sim.simulator_node import SimulatorNode
+from asoc_ugv_control.controller_node import ControllerNode
+from asoc_ugv_control import _loop_kernels, _path_kernels
+from asoc_ugv_control.state_input import _measure
+from asoc_ugv_sim import _kernels, fleet, wheel_odometry
+vehicle = load_params_section(CONFIG_FILE)["vehicle"]
+import numpy as np
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Path
+from rclpy.serialization import serialize_message
+from std_msgs.msg import Float64MultiArray
+from asoc_ugv_sim.conversions import poses_to_path
+rclpy.init()
+overrides = [Parameter("vehicle." + k, value=v) for k, v in vehicle.items()]
+sim = SimulatorNode(parameter_overrides=[*overrides, Parameter("time_mode", value="lockstep")])
+ctl = ControllerNode(parameter_overrides=[*overrides, Parameter("lockstep", value=True)])
+kernels = {"law": _loop_kernels.checked_law, "spline": _path_kernels.spline_at, "segments": _path_kernels.polyline_at,
+           "messages": _kernels.state_messages, "physics": fleet._advance, "odometry": wheel_odometry._odometry_steps,
+           "state": _measure}
+print(sorted(name for name, k in kernels.items() if not k.signatures))
+loaded = {name: len(k.signatures) for name, k in kernels.items()}
+# a few periods of a path, the messages passed by hand: no kernel compiles anything new
+out = sim.outputs[0]
+sent = {}
+for pub, key in ((out.pub_joints, "js"), (out.pub_odom, "odom"), (ctl._pub_cmd, "cmd")):
+    pub.publish = lambda data, key=key: sent.__setitem__(key, data)
+sim._publish_states()
+bodies = []
+a = np.linspace(0.0, 1.0, 6)  # an arc timed along it (a spline), then a line (segments)
+for poses, stamps in ((np.stack([np.sin(a), 1.0 - np.cos(a), 0.0 * a], 1), a),
+                      (np.array([(0.0, 0.0, 0.0), (1.0, 0.0, 0.0)]), None)):
+    ctl._on_path(serialize_message(poses_to_path(poses, stamps, "odom", 0, Path, PoseStamped)))
+    for _ in range(5):
+        ctl._on_joints(sent["js"]); ctl._on_odom(sent["odom"]); sim._on_command(0, sent["cmd"])
+    bodies.append(type(ctl.tracker.trajectory._body).__name__)
+print(ctl.tracker.status, bodies, sorted(name for name, k in kernels.items() if len(k.signatures) != loaded[name]))
+"""
+    code = f"CONFIG_FILE = {str(CONFIG)!r}\n" + code
+    env = {**os.environ, "ROS_DOMAIN_ID": os.environ.get("ROS_DOMAIN_ID", "0")}
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, env=env,
+                         check=False)
+    assert run.returncode == 0, run.stderr[-3000:]
+    loaded, used = run.stdout.strip().splitlines()[-2:]
+    assert loaded == "[]", run.stdout  # every kernel loaded at start-up
+    assert used == "tracking ['SplineBody', 'Polyline'] []", run.stdout  # and for the types a period passes
 
 
 def test_simulator_rejects_a_command_that_does_not_decode(context: Context) -> None:
