@@ -100,3 +100,17 @@ def context() -> Iterator[Any]:
     rclpy.init(context=ctx)
     yield ctx
     rclpy.try_shutdown(context=ctx)
+
+
+def count_publishes(publishers: dict[str, Any]) -> dict[str, int]:
+    """Count what each of ``publishers`` (name: rclpy publisher) publishes from now on (it still publishes)."""
+    sent = dict.fromkeys(publishers, 0)
+    for key, pub in publishers.items():
+        publish = pub.publish
+
+        def counted(msg: Any, key: str = key, publish: Any = publish) -> None:
+            sent[key] += 1
+            publish(msg)
+
+        pub.publish = counted
+    return sent

@@ -289,3 +289,52 @@ class FakeVehicle:
         with self.probe.lock:
             for k, v in fields.items():
                 setattr(self, k, v)
+
+
+def fleet_paths_complete(processes: Any, probe: Probe, status: dict[str, Received], odom: dict[str, Received],
+                         paths: dict[str, tuple[list[str], np.ndarray]]) -> None:
+    """Send each namespace its path (``send_path`` arguments, poses) and check that every one completes.
+
+    ``status``/``odom``: each namespace's recorded ``controller/status`` strings and ``odom`` (x, y).
+    One /clock publisher throughout; each vehicle ends at the end of its own path.
+    """
+    for ns, (args, _) in paths.items():
+        sender = processes.start(f"send_path_{ns}", [conftest.executable("send_path"), *args, "--wait", "30",
+                                                     "--ros-args", "-r", f"__ns:=/{ns}"])
+        assert sender.wait(timeout=60) == 0, processes.log(f"send_path_{ns}")
+    assert wait(lambda: all(s.messages and s.messages[-1] == "complete" for s in status.values()), 120.0), \
+        ({ns: s.messages for ns, s in status.items()}, processes.dump_logs())
+    assert probe.node.count_publishers("/clock") == 1
+    for ns, (_, poses) in paths.items():
+        x, y = odom[ns].messages[-1]
+        assert math.hypot(x - poses[-1, 0], y - poses[-1, 1]) < 0.05, (ns, (x, y), poses[-1])
+        assert "tracking" in status[ns].messages
+
+
+def step_path(steps: int, y: float = 0.0) -> tuple[list[str], np.ndarray]:
+    """(``send_path`` arguments, poses) of a 1 m step path of ``steps`` stairs starting at (0, ``y``)."""
+    from asoc_ugv_control.shapes import make_path
+
+    args = ["step", "--size", "1.0", "--steps", str(steps)] + (["--y", str(y)] if y else [])
+    return args, make_path("step", size=1.0, steps=steps) + np.array([0.0, y, 0.0])
+
+
+def odom_xy(m: Any) -> tuple[float, float]:
+    """The position (x, y) [m] of an Odometry message."""
+    return m.pose.pose.position.x, m.pose.pose.position.y
+
+
+def fleet_idle(processes: Any, probe: Probe, namespaces: Any, timeout: float) -> tuple[dict[str, Received], ...]:
+    """Record each namespace's controller status and odometry (x, y); wait until every controller is idle.
+
+    Returns (status, odom), each a dict namespace -> Received; one /clock publisher by then.
+    """
+    from nav_msgs.msg import Odometry
+    from std_msgs.msg import String
+
+    status = {ns: probe.record(String, f"/{ns}/controller/status", LATCHED, keep=lambda m: m.data) for ns in namespaces}
+    odom = {ns: probe.record(Odometry, f"/{ns}/odom", keep=odom_xy) for ns in namespaces}
+    assert wait(lambda: all(s.messages and s.messages[-1] == "idle" for s in status.values()), timeout), \
+        processes.dump_logs()
+    assert probe.node.count_publishers("/clock") == 1
+    return status, odom

@@ -9,29 +9,15 @@ Its command line refuses what it sets itself (``time_mode``, ``lockstep``, ``con
 
 from __future__ import annotations
 
-import math
 import subprocess
 
-import numpy as np
 import pytest
 from conftest import CONFIG, Processes, executable
-from nav_msgs.msg import Odometry
 from rcl_interfaces.srv import GetParameters
-from reliability_common import LATCHED, probe, wait
-from std_msgs.msg import String
-
-from asoc_ugv_control.shapes import make_path
+from reliability_common import fleet_idle, fleet_paths_complete, probe, step_path, wait
 
 START = 60.0  # [s] bound for the nodes to come up on a loaded machine
-PATHS = {  # namespace: (send_path arguments, poses of that path)
-    "robot1": (["step", "--size", "1.0", "--steps", "1"], make_path("step", size=1.0, steps=1)),
-    "robot2": (["step", "--size", "1.0", "--steps", "1", "--y", "2.0"],
-               make_path("step", size=1.0, steps=1) + np.array([0.0, 2.0, 0.0])),
-}
-
-
-def _odom(m: Odometry) -> tuple[float, float]:
-    return m.pose.pose.position.x, m.pose.pose.position.y
+PATHS = {"robot1": step_path(1), "robot2": step_path(1, y=2.0)}  # namespace: (send_path arguments, poses)
 
 
 def _parameters(node: object, service: str, names: list[str]) -> list[object]:
@@ -50,11 +36,7 @@ def test_one_process_two_vehicles_two_controllers_one_clock(processes: Processes
         "-p", "controller:max_accel:=2.0", "-p", "kp:=4.0",  # every controller; plain: the node that declares it
     ])
     with probe("lockstep_probe") as p:
-        status = {ns: p.record(String, f"/{ns}/controller/status", LATCHED, keep=lambda m: m.data) for ns in PATHS}
-        odom = {ns: p.record(Odometry, f"/{ns}/odom", keep=_odom) for ns in PATHS}
-        assert wait(lambda: all(s.messages and s.messages[-1] == "idle" for s in status.values()), START), \
-            processes.dump_logs()
-        assert p.node.count_publishers("/clock") == 1
+        status, odom = fleet_idle(processes, p, PATHS, START)
         for ns in PATHS:
             values = _parameters(p.node, f"/{ns}/controller/get_parameters",
                                  ["max_accel", "kp", "lockstep", "control_rate", "use_sim_time"])
@@ -62,17 +44,7 @@ def test_one_process_two_vehicles_two_controllers_one_clock(processes: Processes
             assert values[2].bool_value and values[3].double_value == 200.0 and not values[4].bool_value
         sim = _parameters(p.node, "/simulator/get_parameters", ["time_mode"])
         assert sim[0].string_value == "lockstep"
-        for ns, (args, _) in PATHS.items():
-            sender = processes.start(f"send_path_{ns}", [executable("send_path"), *args, "--wait", "30",
-                                                         "--ros-args", "-r", f"__ns:=/{ns}"])
-            assert sender.wait(timeout=60) == 0, processes.log(f"send_path_{ns}")
-        assert wait(lambda: all(s.messages and s.messages[-1] == "complete" for s in status.values()), 120.0), \
-            ({ns: s.messages for ns, s in status.items()}, processes.dump_logs())
-        assert p.node.count_publishers("/clock") == 1
-        for ns, (_, poses) in PATHS.items():
-            x, y = odom[ns].messages[-1]
-            assert math.hypot(x - poses[-1, 0], y - poses[-1, 1]) < 0.05, (ns, (x, y), poses[-1])
-            assert "tracking" in status[ns].messages
+        fleet_paths_complete(processes, p, status, odom, PATHS)
     processes.stop_all()
     log = processes.log("lockstep")
     assert log.count("path complete") == 2, log

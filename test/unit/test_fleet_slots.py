@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 import pytest
 import rclpy
+from conftest import count_publishes
 from nav_msgs.msg import Odometry
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
@@ -212,15 +213,7 @@ def test_auxiliary_topics_are_not_built_while_nobody_subscribes(context: Context
                   Parameter("tf_decimation", value=1), Parameter("wheel_odom_decimation", value=1)]
     sim = SimulatorNode(context=context, parameter_overrides=overrides)
     out = sim.outputs[0]
-    sent: dict[str, int] = {"clock": 0, "tf": 0, "wheel": 0}
-    for key, pub in (("clock", sim._pub_clock), ("tf", out.tf._pub), ("wheel", out.pub_wheel_odom)):  # type: ignore[union-attr]
-        publish = pub.publish
-
-        def counted(msg: Any, key: str = key, publish: Any = publish) -> None:
-            sent[key] += 1
-            publish(msg)
-
-        pub.publish = counted
+    sent = count_publishes({"clock": sim._pub_clock, "tf": out.tf._pub, "wheel": out.pub_wheel_odom})  # type: ignore[union-attr]
     probe = rclpy.create_node("probe", context=context)
     try:
         tau = Float64MultiArray(data=[0.5] * 8)
@@ -247,6 +240,15 @@ def _stamp(msg: Any) -> int:
     return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
 
 
+def _random_state(slot: VehicleSlot, rng: np.random.Generator) -> None:
+    """Put ``slot`` in a random state (wide poses, headings and wheel angles) with a random applied torque."""
+    model, n = slot.model, slot.model.n
+    slot.x[:] = model.initial_state(pose=tuple(rng.normal(scale=20.0, size=3)), velocity=tuple(rng.normal(size=3)),
+                                    caster_headings=rng.normal(scale=20.0, size=n))
+    slot.x[6 + n:] = rng.normal(scale=50.0, size=2 * n)
+    slot.applied = rng.normal(size=2 * n)
+
+
 def test_joint_values_are_the_models_rates_bit_for_bit() -> None:
     """The fused kernel of /joint_states against caster_rates and the numpy slices it replaced."""
     model = AsocModel(VehicleParams.table2())
@@ -254,11 +256,7 @@ def test_joint_values_are_the_models_rates_bit_for_bit() -> None:
     slot = VehicleSlot(model, "", (0.0, 0.0, 0.0), swivel=0.0, motor=MOTOR, dt=1e-3, max_substeps=5)
     rng = np.random.default_rng(9)
     for _ in range(200):
-        slot.x[:] = model.initial_state(pose=tuple(rng.normal(scale=20.0, size=3)),
-                                        velocity=tuple(rng.normal(size=3)),
-                                        caster_headings=rng.normal(scale=20.0, size=n))
-        slot.x[6 + n:] = rng.normal(scale=50.0, size=2 * n)
-        slot.applied = rng.normal(size=2 * n)
+        _random_state(slot, rng)
         alpha_dot, omega = model.caster_rates(slot.x)
         pose, vel, alpha, wheels = model.split(slot.x)
         expected = np.concatenate([wrap_angle(alpha - pose[2]), wheels, alpha_dot - vel[2], omega, np.zeros(n),
@@ -280,11 +278,7 @@ def test_state_messages_written_in_place_are_the_python_fills_byte_for_byte() ->
     js, odom = joint_state_template(n), odometry_template("r/")  # (one of each: the padding bytes are the template's)
     rng = np.random.default_rng(13)
     for k in range(200):
-        slot.x[:] = model.initial_state(pose=tuple(rng.normal(scale=20.0, size=3)),
-                                        velocity=tuple(rng.normal(size=3)),
-                                        caster_headings=rng.normal(scale=20.0, size=n))
-        slot.x[6 + n:] = rng.normal(scale=50.0, size=2 * n)
-        slot.applied = rng.normal(size=2 * n)
+        _random_state(slot, rng)
         stamp = 1_000_000_007 * k
         slot.write_state_messages(js.fields, odom.fields)
         got = js.stamped(stamp), odom.stamped(stamp)

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 import pytest
 import rclpy
-from conftest import CONFIG
+from conftest import CONFIG, count_publishes
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from nav_msgs.msg import Path as PathMsg
@@ -407,15 +407,7 @@ def test_lockstep_node_clock_is_the_states_time(context: Context, sim_time: bool
 def test_reference_and_error_are_not_built_while_nobody_subscribes(context: Context) -> None:
     ctl = ControllerNode(context=context, parameter_overrides=vehicle_overrides(
         {"lockstep": True, "reference_decimation": 1}))
-    sent = {"ref": 0, "err": 0}
-    for key, pub in (("ref", ctl._pub_ref), ("err", ctl._pub_err)):
-        publish = pub.publish
-
-        def counted(msg: Any, key: str = key, publish: Any = publish) -> None:
-            sent[key] += 1
-            publish(msg)
-
-        pub.publish = counted
+    sent = count_publishes({"ref": ctl._pub_ref, "err": ctl._pub_err})
     probe = rclpy.create_node("probe", context=context)
     try:
         poses = np.array([(0.0, 0.0, 0.0), (1.0, 0.0, 0.0)])
