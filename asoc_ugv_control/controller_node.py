@@ -286,12 +286,16 @@ def make_law(model: AsocModel, cfg: ControllerConfig) -> InverseDynamicsControll
     pose, velocity, alpha, _ = model.split(model.initial_state())
     law.compute(pose, velocity, alpha, np.zeros(2 * model.n), Reference(np.zeros(3), np.zeros(3), np.zeros(3)))
     law.reset()
-    _path_kernels.load()  # (the reference's samples: the same, at the first tick of the first path)
     return law
 
 
-def _load_state_kernel(n: int) -> None:
-    """Read one state as the simulator sends it: loads read_state's compiled kernel now, not at the first path."""
+def _load_period_kernels(n: int) -> None:
+    """Load the compiled kernels of a tick besides the law's (make_law): now, not at the first tick of a path.
+
+    read_state's (one state read as the simulator sends it) and the reference's samples
+    (numba compiles at the first call: seconds on a fresh install, a pause the monitor aborts on).
+    """
+    _path_kernels.load()
     joints = JointStateDecoder()(joint_state_template(n).fill(0, np.zeros(9 * n)))
     joint_map = JointMap(n)
     joint_map.match_sample(joints)
@@ -354,7 +358,7 @@ class ControllerNode(Node):
         self._joints: JointSample | None = None
         self._joint_map = JointMap(n)
         self._decode_joints = JointStateDecoder()  # (the simulator's layout remembered: the fast path)
-        _load_state_kernel(n)
+        _load_period_kernels(n)
         self._paths = 0  # paths accepted in lock-step (timer mode: the builder counts)
         self._last_answered_ns = -1
         self._log = functools.partial(log_events, self.get_logger(), throttle=_THROTTLE)  # (any thread)

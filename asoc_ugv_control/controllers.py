@@ -78,6 +78,9 @@ def _limit(value: float) -> float:
     return limit
 
 
+_F8 = np.dtype(np.float64)
+
+
 def _float_arrays(n: int, arrays: tuple[Vector, ...]) -> bool:
     """``arrays`` (pose, velocity, alpha, wheel speeds, the reference's three) are float64 arrays of the law's shapes.
 
@@ -88,9 +91,6 @@ def _float_arrays(n: int, arrays: tuple[Vector, ...]) -> bool:
         if type(a) is not np.ndarray or a.dtype != _F8 or a.shape != shape:
             return False
     return True
-
-
-_F8 = np.dtype(np.float64)
 
 _DIST_CODES = {"paper": _loop_kernels.DIST_PAPER, "min_norm": _loop_kernels.DIST_MIN_NORM,
                "bounded": _loop_kernels.DIST_BOUNDED}

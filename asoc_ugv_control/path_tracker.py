@@ -545,7 +545,7 @@ class PathTracker:
         ended = t >= self._trajectory.duration  # type: ignore[union-attr]
         # (reached only matters once the reference has ended)
         if ended and (math.hypot(pose[0] - ref[0], pose[1] - ref[1]) <= cfg.xy_goal_tolerance
-                      and abs(float(wrap_angle(float(pose[2] - ref[2])))) <= cfg.yaw_goal_tolerance):
+                      and abs(float(wrap_angle(pose[2] - ref[2]))) <= cfg.yaw_goal_tolerance):
             self._complete = True
             self._base_status = COMPLETE
             self._set_status(COMPLETE, out)

@@ -90,9 +90,8 @@ class CdrTemplate:
 
     def fill(self, stamp_ns: int, values: Sequence[float] | np.ndarray) -> bytes:
         """Return the message stamped ``stamp_ns`` with the float64 fields set to ``values``."""
-        self._i4[self._stamp] = divmod(int(stamp_ns), 1_000_000_000)
         self._f8[self._values] = values
-        return bytes(self._buf)
+        return self.stamped(stamp_ns)
 
     @property
     def fields(self) -> tuple[np.ndarray, np.ndarray]:

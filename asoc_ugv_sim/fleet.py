@@ -249,7 +249,7 @@ class VehicleSlot:
         if steps:
             self._odometry_due = (0, 0)
             self._odometry.update_steps(self._dtheta[:steps], self._sw0[:steps], self._sw1[:steps], self.dt,
-                                        [self.step_ns(k0 + s + 1) for s in range(steps)])
+                                        lambda s: self.step_ns(k0 + s + 1))
 
     def step_ns(self, k: int) -> int:
         """Simulated time [ns] of step ``k`` (the wheel odometry sensors' clock)."""
@@ -261,7 +261,7 @@ class VehicleSlot:
         A lock-step period needs them twice at the same state: the published joint states, then
         the check of the command that answers them.
         """
-        key = self.x.tobytes() + self.applied.tobytes()
+        key = self._state_key()
         if key != self._joints_key:
             m = self.model
             _kernels.state_joints(self.x, self.applied, m._prm, m._pts, self._jv, self._alpha_dot, self._omega)
@@ -277,7 +277,11 @@ class VehicleSlot:
         m = self.model
         _kernels.state_messages(self.x, self.applied, m._prm, m._pts, self._jv, self._alpha_dot, self._omega,
                                 joints[0], joints[1], odom[0], odom[1])
-        self._joints_key = self.x.tobytes() + self.applied.tobytes()
+        self._joints_key = self._state_key()
+
+    def _state_key(self) -> bytes:
+        """The bytes of the state and applied torque the joint values and rates are of."""
+        return self.x.tobytes() + self.applied.tobytes()
 
     def rates(self) -> tuple[np.ndarray, np.ndarray]:
         """(alpha_dot (n,) [rad/s], wheel speeds (2n,) [rad/s]) of the current state, eqs. (1)-(5).

@@ -47,7 +47,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -294,17 +294,17 @@ class OdometrySensor:
         self.output.after_step(now_ns, self.odometry)
 
     def update_steps(self, dtheta: np.ndarray, swivel0: np.ndarray, swivel1: np.ndarray, dt: float,
-                     now_ns: Sequence[int]) -> None:
-        """:meth:`update` for each row of ``dtheta`` (S, 2n), ``swivel0``/``swivel1`` (S, n), at times ``now_ns`` (S,).
+                     now_ns: Callable[[int], int]) -> None:
+        """:meth:`update` for each row of ``dtheta`` (S, 2n), ``swivel0``, ``swivel1`` (S, n), row k at ``now_ns(k)``.
 
-        The ideal sensors sampled at each publication (the defaults) in one compiled call; any
-        other setting step by step. The same estimate either way.
+        The ideal sensors sampled at each publication (the defaults) in one compiled call, where
+        the times are not needed; any other setting step by step. The same estimate either way.
         """
         if self.encoders is None and not self.output.period_ns:  # (after_step has nothing to do)
             self.odometry.update_steps(dtheta, swivel0, swivel1, dt)
             return
         for k in range(dtheta.shape[0]):
-            self.update(dtheta[k], swivel0[k], swivel1[k], dt, now_ns[k])
+            self.update(dtheta[k], swivel0[k], swivel1[k], dt, now_ns(k))
 
     def deliver(self, now_ns: int) -> Iterator[OdometrySample]:
         """The samples to publish at ``now_ns`` [ns], oldest first (see :class:`OdometryOutput`)."""

@@ -137,7 +137,7 @@ def test_steps_in_one_call_are_the_steps_one_by_one_bit_for_bit(config: SensorCo
     for period in range(40):
         d, sw0, sw1 = rng.normal(0, 0.01, (5, 8)), rng.normal(0, 0.3, (5, 4)), rng.normal(0, 0.3, (5, 4))
         times = [round((5 * period + k + 1) * DT * 1e9) for k in range(5)]
-        batch.update_steps(d, sw0, sw1, DT, times)
+        batch.update_steps(d, sw0, sw1, DT, times.__getitem__)
         for k in range(5):
             single.update(d[k], sw0[k], sw1[k], DT, times[k])
         assert batch.pose.tobytes() == single.pose.tobytes() and batch.velocity.tobytes() == single.velocity.tobytes()
